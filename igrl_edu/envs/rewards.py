@@ -1,0 +1,101 @@
+"""Reward functions shared by both driving worlds.
+
+The paper's reward (eq. 8) is state-agnostic: it scores the action alone, so it can be used
+on random images (Fake CARLA) and in the car world alike.
+
+    r(a) = 1/2 * [ (1 - |a[0]|) + (1 - |a[1]|) - (0.25 - a[2])^2 ]          (eq. 8, corrected)
+
+with a = (steer, brake, throttle). Its maximiser is a* = (0, 0, 0.25) (eq. 9) and r(a*) = 1.
+
+Errata (see the lessons and the README):
+
+1. The paper prints ``(1 - a[0])``. Taken literally, that term rewards steering hard left: the
+   maximum would be r(-1, 0, 0.25) = 1.5, not r(a*) = 1. The intended term is ``1 - |a[0]|``
+   (the brake term is already written ``1 - sqrt(a[1]^2) = 1 - |a[1]|``). With it, the
+   Section 5.2 action (0.28, 0.003, 0.42) scores 0.844, the paper's "approximately 0.84".
+2. The paper states the range [-9/16, 1]. Over the action box
+   steer in [-1, 1], brake in [0, 1], throttle in [0, 1] the corrected reward lies in
+   [-9/32, 1]: the worst action (+-1, 1, 1) gives 1/2 * (0 + 0 - 0.5625) = -9/32. The paper
+   forgot the factor 1/2.
+3. The order of the action components differs between sections (Str x Brk x Thr in Sec. 4,
+   Str x Thr x Brk in the MDP of Sec. 4.1). Eq. 8 indexes (steer, brake, throttle), and so does
+   this package everywhere.
+"""
+from __future__ import annotations
+
+from typing import Union
+
+import numpy as np
+import torch
+
+ArrayLike = Union[np.ndarray, torch.Tensor, "list[float]", "tuple[float, ...]"]
+
+#: The optimal action of eq. (9): (steer, brake, throttle).
+OPTIMAL_ACTION = (0.0, 0.0, 0.25)
+#: Target throttle in eq. (8).
+TARGET_THROTTLE = 0.25
+#: The true range of eq. (8) over the action box (erratum 2).
+REWARD_RANGE = (-9.0 / 32.0, 1.0)
+
+
+def paper_reward_terms(action: ArrayLike) -> dict:
+    """The three terms of eq. (8), before the factor 1/2.
+
+    Args:
+        action: shape (3,) or (..., 3), ordered (steer, brake, throttle).
+
+    Returns:
+        dict with ``steer`` = 1 - |a0|, ``brake`` = 1 - |a1|, ``throttle`` = -(0.25 - a2)^2,
+        each of shape ``action.shape[:-1]``; the reward is 0.5 * their sum.
+    """
+    a = _as_array(action)
+    absf = torch.abs if isinstance(a, torch.Tensor) else np.abs
+    return {
+        "steer": 1.0 - absf(a[..., 0]),
+        "brake": 1.0 - absf(a[..., 1]),
+        "throttle": -((TARGET_THROTTLE - a[..., 2]) ** 2),
+    }
+
+
+def paper_reward(action: ArrayLike):
+    """Eq. (8) with erratum 1 corrected: r(a) = 1/2 [(1-|a0|) + (1-|a1|) - (0.25-a2)^2].
+
+    Works on one action (shape (3,)) or a batch (shape (..., 3)); numpy in, numpy out (a float
+    for a single action), torch in, torch out (differentiable).
+
+    >>> paper_reward([0.0, 0.0, 0.25])
+    1.0
+    >>> round(paper_reward([0.28, 0.003, 0.42]), 3)
+    0.844
+    """
+    t = paper_reward_terms(action)
+    # eq. (8): 1/2 * [(1 - |str|) + (1 - |brk|) - (0.25 - thr)^2]
+    r = 0.5 * (t["steer"] + t["brake"] + t["throttle"])
+    if isinstance(r, np.ndarray) and r.ndim == 0:
+        return float(r)
+    return r
+
+
+def paper_reward_as_printed(action: ArrayLike):
+    """Eq. (8) exactly as printed, with ``(1 - a[0])``; kept to show erratum 1 numerically.
+
+    Its maximum over the box is 1.5 at a = (-1, 0, 0.25), not 1 at a*.
+    """
+    a = _as_array(action)
+    if isinstance(a, torch.Tensor):
+        return 0.5 * ((1.0 - a[..., 0]) + (1.0 - a[..., 1].abs()) - (TARGET_THROTTLE - a[..., 2]) ** 2)
+    r = 0.5 * ((1.0 - a[..., 0]) + (1.0 - np.abs(a[..., 1])) - (TARGET_THROTTLE - a[..., 2]) ** 2)
+    return float(r) if r.ndim == 0 else r
+
+
+def _as_array(action: ArrayLike):
+    if isinstance(action, torch.Tensor):
+        a = action
+    else:
+        a = np.asarray(action, dtype=np.float64)
+    if a.ndim == 0 or a.shape[-1] != 3:
+        raise ValueError(
+            f"eq. (8) expects actions of shape (3,) or (..., 3) ordered (steer, brake, throttle); "
+            f"got shape {tuple(a.shape)}"
+        )
+    return a
