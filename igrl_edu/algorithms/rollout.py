@@ -1,0 +1,229 @@
+"""Running a policy in an environment: the inner loop of Algorithm 2 (lines 3-7).
+
+    s_0 ~ p_0(s_0)
+    for i = 0 .. T-1:
+        a_i ~ pi_theta(a_i | s_i)        (the clipped a_i goes to the env; the raw one is kept)
+        r_i = r(s_i, a_i)
+        s_{i+1} ~ p(s_{i+1} | s_i, a_i)
+
+Environments are gymnasium vector environments with ``AutoresetMode.SAME_STEP``: when an
+episode ends, ``step`` returns the first observation of the next episode and puts the last
+observation of the finished one in ``info["final_obs"]``, which we need to bootstrap
+V(s_T) at a time limit.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Union
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
+
+from igrl_edu.policies import GaussianPolicy, ValueFunction
+
+EnvLike = Union[str, gym.Env, VectorEnv]
+
+
+def make_vector_env(env: EnvLike, num_envs: int = 1, env_kwargs: Optional[dict] = None) -> VectorEnv:
+    """A synchronous vector env with same-step autoreset, from an id, an env or a vector env.
+
+    Args:
+        env: a registered gymnasium id (``"igrl_edu/CarWorld-v0"``, ``"Pendulum-v1"``, ...),
+            an ``gym.Env`` instance (then ``num_envs`` must be 1), or a ``VectorEnv`` created
+            with ``autoreset_mode=AutoresetMode.SAME_STEP``.
+        num_envs: number of copies to step in lockstep.
+        env_kwargs: keyword arguments for ``gym.make`` (ids only).
+    """
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be >= 1; got {num_envs}")
+    if isinstance(env, str):
+        if env not in gym.registry:
+            known = sorted(k for k in gym.registry if k.startswith("igrl_edu/"))
+            raise ValueError(f"unknown environment id {env!r}; expected a registered gymnasium id such as {known}")
+        kwargs = dict(env_kwargs or {})
+        return gym.make_vec(
+            env,
+            num_envs=num_envs,
+            vectorization_mode="sync",
+            vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
+            **kwargs,
+        )
+    if isinstance(env, VectorEnv):
+        mode = env.metadata.get("autoreset_mode")
+        if mode != AutoresetMode.SAME_STEP:
+            raise ValueError(
+                f"vector envs must use autoreset_mode=AutoresetMode.SAME_STEP (to bootstrap at time limits); got {mode}"
+            )
+        return env
+    if isinstance(env, gym.Env):
+        if num_envs != 1:
+            raise ValueError("pass an environment id (not an instance) to run num_envs > 1 copies")
+        return SyncVectorEnv([lambda: env], autoreset_mode=AutoresetMode.SAME_STEP)
+    raise ValueError(f"env must be a gymnasium id, Env or VectorEnv; got {type(env).__name__}")
+
+
+def check_box_spaces(venv: VectorEnv) -> None:
+    obs_space, act_space = venv.single_observation_space, venv.single_action_space
+    if not isinstance(obs_space, gym.spaces.Box) or not isinstance(act_space, gym.spaces.Box):
+        raise ValueError(
+            "igrl_edu's trainers need a Box observation space and a Box action space; got "
+            f"{type(obs_space).__name__} and {type(act_space).__name__}"
+        )
+
+
+@dataclass
+class Rollout:
+    """One epoch of experience, time first: arrays of shape (T, N, ...).
+
+    Attributes:
+        obs: s_t (T, N, *obs_shape)        act: raw sampled a_t (T, N, A)
+        logp: log pi_old(a_t|s_t) (T, N)   rew: env rewards r_t (T, N)
+        val: V(s_t) (T, N)                 next_val: V(s_{t+1}), the final obs where truncated (T, N)
+        terminated, truncated: (T, N) bool
+        mean_action: clipped mu(s_t) (T, N, A)   env_action: clipped a_t sent to the env (T, N, A)
+        episode_returns, episode_lengths: of the episodes that finished during this epoch
+    """
+
+    obs: torch.Tensor
+    act: torch.Tensor
+    logp: torch.Tensor
+    rew: torch.Tensor
+    val: torch.Tensor
+    next_val: torch.Tensor
+    terminated: torch.Tensor
+    truncated: torch.Tensor
+    mean_action: torch.Tensor
+    env_action: torch.Tensor
+    episode_returns: list
+    episode_lengths: list
+
+    @property
+    def done(self) -> torch.Tensor:
+        return self.terminated | self.truncated
+
+
+class EpisodeTracker:
+    """Sums rewards per sub-environment and reports finished episodes."""
+
+    def __init__(self, num_envs: int):
+        self.ret = np.zeros(num_envs)
+        self.len = np.zeros(num_envs, dtype=np.int64)
+
+    def step(self, rew: np.ndarray, done: np.ndarray, returns: list, lengths: list) -> None:
+        self.ret += rew
+        self.len += 1
+        for i in np.flatnonzero(done):
+            returns.append(float(self.ret[i]))
+            lengths.append(int(self.len[i]))
+            self.ret[i], self.len[i] = 0.0, 0
+
+
+def collect_rollout(
+    venv: VectorEnv,
+    policy: GaussianPolicy,
+    obs: np.ndarray,
+    n_steps: int,
+    tracker: EpisodeTracker,
+    value_fn: Optional[ValueFunction] = None,
+    update_obs_norm: bool = False,
+) -> tuple:
+    """Run ``policy`` for ``n_steps`` steps in each of the ``venv``'s environments.
+
+    Args:
+        obs: the current observations (N, *obs_shape), from ``reset`` or the last rollout.
+        value_fn: when given, V(s_t) and V(s_{t+1}) are recorded for advantages (zeros otherwise).
+        update_obs_norm: fold each observation into the policy's running normaliser first.
+
+    Returns:
+        (Rollout, next_obs): the experience and the observations to continue from.
+    """
+    device = policy.log_std.device
+    n_envs = venv.num_envs
+    obs_shape = venv.single_observation_space.shape
+    act_dim = venv.single_action_space.shape[0]
+    buf_obs = torch.empty((n_steps, n_envs, *obs_shape), dtype=torch.float32)
+    buf_act = torch.empty((n_steps, n_envs, act_dim))
+    buf_env_act = torch.empty((n_steps, n_envs, act_dim))
+    buf_mean = torch.empty((n_steps, n_envs, act_dim))
+    buf_logp = torch.empty((n_steps, n_envs))
+    buf_rew = torch.empty((n_steps, n_envs))
+    buf_val = torch.zeros((n_steps, n_envs))
+    buf_next_val = torch.zeros((n_steps, n_envs))
+    buf_term = torch.zeros((n_steps, n_envs), dtype=torch.bool)
+    buf_trunc = torch.zeros((n_steps, n_envs), dtype=torch.bool)
+    returns, lengths = [], []
+    final_vals = {}  # t -> (indices, V(final_obs)) for episodes truncated after step t
+
+    with torch.no_grad():
+        for t in range(n_steps):
+            obs_t = torch.as_tensor(obs, dtype=torch.float32)
+            if update_obs_norm and policy.obs_norm is not None:
+                policy.obs_norm.update(obs_t.to(device))
+            # Algorithm 2, line 5: a_t ~ pi_theta(a_t | s_t)
+            env_action, raw, logp, mean = policy.act(obs_t.to(device))
+            if value_fn is not None:
+                buf_val[t] = value_fn(obs_t.to(device)).cpu()
+            # lines 6-7: r_t = r(s_t, a_t), s_{t+1} ~ p(. | s_t, a_t)
+            obs, rew, term, trunc, info = venv.step(env_action)
+            buf_obs[t] = obs_t
+            buf_act[t], buf_logp[t], buf_mean[t] = raw.cpu(), logp.cpu(), mean.cpu()
+            buf_env_act[t] = torch.as_tensor(env_action)
+            buf_rew[t] = torch.as_tensor(rew, dtype=torch.float32)
+            buf_term[t], buf_trunc[t] = torch.as_tensor(term), torch.as_tensor(trunc)
+            tracker.step(rew, term | trunc, returns, lengths)
+            cut = np.flatnonzero(trunc & ~term)
+            if value_fn is not None and cut.size:
+                final = np.stack([info["final_obs"][i] for i in cut])
+                final_vals[t] = (cut, value_fn(torch.as_tensor(final, dtype=torch.float32, device=device)).cpu())
+        if value_fn is not None:
+            # V(s_{t+1}): the next step's V(s_t), V(last obs) after the final step, and
+            # V(final obs) where a time limit cut the episode after step t.
+            buf_next_val[:-1] = buf_val[1:]
+            buf_next_val[-1] = value_fn(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu()
+            for t, (idx, v) in final_vals.items():
+                buf_next_val[t, idx] = v
+
+    rollout = Rollout(
+        buf_obs, buf_act, buf_logp, buf_rew, buf_val, buf_next_val, buf_term, buf_trunc,
+        buf_mean, buf_env_act, returns, lengths,
+    )
+    return rollout, obs
+
+
+def evaluate_policy(
+    env: EnvLike,
+    policy: GaussianPolicy,
+    episodes: int = 5,
+    deterministic: bool = True,
+    seed: int = 0,
+    env_kwargs: Optional[dict] = None,
+    max_steps: int = 100_000,
+) -> dict:
+    """Run whole episodes; return mean/std return, mean reward per step and the mean action."""
+    venv = make_vector_env(env, 1, env_kwargs)
+    obs, _ = venv.reset(seed=seed)
+    rets, steps_rew, actions = [], [], []
+    ep_ret, steps = 0.0, 0
+    policy.eval()
+    with torch.no_grad():
+        while len(rets) < episodes and steps < max_steps:
+            res = policy.act(obs, deterministic=deterministic)
+            obs, rew, term, trunc, _ = venv.step(res.env_action)
+            ep_ret += float(rew[0])
+            steps_rew.append(float(rew[0]))
+            actions.append(res.env_action[0])
+            steps += 1
+            if term[0] or trunc[0]:
+                rets.append(ep_ret)
+                ep_ret = 0.0
+    venv.close()
+    return {
+        "episodes": len(rets),
+        "mean_return": float(np.mean(rets)) if rets else float("nan"),
+        "std_return": float(np.std(rets)) if rets else float("nan"),
+        "mean_reward_per_step": float(np.mean(steps_rew)),
+        "mean_action": np.mean(actions, axis=0).round(6).tolist(),
+    }
+

@@ -1,0 +1,108 @@
+"""What every trainer shares: the result it returns, seeding, progress, Ctrl-C, saving.
+
+A trainer returns a ``TrainResult`` (policy, history, config); it does not only log. Pressing
+Ctrl-C (a ``KeyboardInterrupt``) during training stops it after the current step, and the
+result still holds every finished epoch of the history and the last policy.
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import random
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Iterator, Optional
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from igrl_edu.policies import GaussianPolicy, ValueFunction, save_policy
+
+
+@dataclass
+class TrainResult:
+    """What a trainer returns.
+
+    Attributes:
+        policy: the trained policy (the last one, also after Ctrl-C).
+        history: one dict per finished epoch (see each algorithm for its keys).
+        config: the config the run used.
+        value_fn: the value function, for algorithms that learn one.
+        interrupted: True when training was stopped by Ctrl-C.
+    """
+
+    policy: GaussianPolicy
+    history: list = field(default_factory=list)
+    config: Any = None
+    value_fn: Optional[ValueFunction] = None
+    interrupted: bool = False
+
+    def column(self, key: str) -> np.ndarray:
+        """One history field over epochs, as an array (e.g. ``result.column("reward_per_step")``)."""
+        return np.asarray([row[key] for row in self.history])
+
+    def save(self, out_dir: str) -> None:
+        """Write ``policy.pt``, ``history.json`` and ``config.json`` into ``out_dir``."""
+        os.makedirs(out_dir, exist_ok=True)
+        save_policy(self.policy, os.path.join(out_dir, "policy.pt"))
+        with open(os.path.join(out_dir, "history.json"), "w") as f:
+            json.dump({"interrupted": self.interrupted, "epochs": self.history}, f, indent=1)
+        with open(os.path.join(out_dir, "config.json"), "w") as f:
+            json.dump(config_to_dict(self.config), f, indent=1)
+
+
+def config_to_dict(config: Any) -> dict:
+    if config is None:
+        return {}
+    d = dataclasses.asdict(config)
+    d["algorithm"] = type(config).__name__
+    return d
+
+
+def seed_everything(seed: int) -> torch.Generator:
+    """Seed Python, NumPy and torch; return a torch generator for minibatch shuffling."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    gen = torch.Generator()
+    gen.manual_seed(seed)
+    return gen
+
+
+def progress(total: int, desc: str, quiet: bool):
+    """A tqdm.auto bar over epochs (a widget in notebooks, text in a terminal)."""
+    return tqdm(range(total), desc=desc, disable=quiet, leave=False, dynamic_ncols=True)
+
+
+@contextlib.contextmanager
+def keep_on_interrupt(result: TrainResult) -> Iterator[TrainResult]:
+    """Turn Ctrl-C into ``result.interrupted = True``; the history and policy are kept."""
+    try:
+        yield result
+    except KeyboardInterrupt:
+        result.interrupted = True
+        warnings.warn(
+            f"training interrupted after {len(result.history)} epochs; the result keeps the history and last policy",
+            stacklevel=3,
+        )
+
+
+def resolve_device(device: str) -> torch.device:
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device='cuda' was asked for, but torch sees no CUDA GPU; use device='cpu'")
+    return torch.device(device)
+
+
+def check_positive(name: str, value, allow_zero: bool = False) -> None:
+    ok = value >= 0 if allow_zero else value > 0
+    if not ok:
+        raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}; got {value!r}")
+
+
+def check_unit_interval(name: str, value, closed: bool = True) -> None:
+    ok = 0.0 <= value <= 1.0 if closed else 0.0 < value < 1.0
+    if not ok:
+        raise ValueError(f"{name} must be in {'[0, 1]' if closed else '(0, 1)'}; got {value!r}")

@@ -1,0 +1,177 @@
+"""Fake CARLA: the paper's toy driving task (Sec. 4.1) and its Gaussian expert."""
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from igrl_edu.envs.common import check_and_clip_action, driving_action_space
+from igrl_edu.envs.rewards import OPTIMAL_ACTION, paper_reward_terms
+
+#: The paper's image size: 3 colour channels of 88 x 200 pixels (NOTES.md erratum 6).
+PAPER_IMAGE_SHAPE = (3, 88, 200)
+#: The expert's variance per action component: N(a*, 0.05 I) (Sec. 4.2; NOTES.md erratum 7).
+EXPERT_VARIANCE = 0.05
+
+
+class FakeCarlaEnv(gym.Env):
+    """
+    ## Description
+
+    The Fake CARLA task of the paper (Sec. 4.1). Every state is a fresh random "camera image"
+    with pixels drawn uniformly from [0, 1]; it carries no information, so the best policy
+    outputs the same action whatever it sees. The reward is the state-agnostic eq. (8), whose
+    optimum is a* = (steer 0, brake 0, throttle 0.25). The task checks that a learner can find
+    the maximally rewarding action from images, "regardless of the input".
+
+    ## Action Space
+
+    The action is a `ndarray` with shape `(3,)`, in the order eq. (8) indexes it.
+
+    | Num | Action   | Min  | Max | Unit     |
+    |-----|----------|------|-----|----------|
+    | 0   | steer    | -1.0 | 1.0 | fraction |
+    | 1   | brake    | 0.0  | 1.0 | fraction |
+    | 2   | throttle | 0.0  | 1.0 | fraction |
+
+    Finite values outside the box are clipped to it before the reward is computed; a wrong
+    shape, NaN or inf raises ``ValueError``.
+
+    ## Observation Space
+
+    A `float32` image of shape `image_shape` (channels, height, width), by default
+    (3, 88, 200) as in the paper (printed there as [0,1]^{200x88x33}, see erratum 6).
+
+    | Num | Observation          | Min | Max | Unit     |
+    |-----|----------------------|-----|-----|----------|
+    | all | pixel intensity      | 0.0 | 1.0 | fraction |
+
+    ## Rewards
+
+    Eq. (8) with erratum 1 corrected, on the clipped action a:
+
+    *r = 0.5 * [(1 - |steer|) + (1 - |brake|) - (0.25 - throttle)^2]*
+
+    in [-9/32, 1]; r(a*) = 1. ``info["reward_terms"]`` holds the three bracketed terms.
+
+    ## Starting State
+
+    A random image, uniform in [0, 1] per pixel, from ``self.np_random``.
+
+    ## Episode End
+
+    Never terminates. Truncated by the time limit set at registration: 1000 steps, the paper's
+    batch per epoch (``gymnasium.make(..., max_episode_steps=N)`` changes it).
+
+    ## Arguments
+
+    - ``image_shape``: (channels, height, width) of the random images; default (3, 88, 200).
+      Lessons use small images, e.g. (3, 22, 50), to run fast on a CPU.
+    - ``render_mode``: ``None`` or ``"rgb_array"`` (the current image as uint8 HxWx3).
+
+    ```python
+    >>> import gymnasium as gym, igrl_edu
+    >>> env = gym.make("igrl_edu/FakeCarla-v0", image_shape=(3, 22, 50))
+    ```
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, image_shape: Sequence[int] = PAPER_IMAGE_SHAPE, render_mode: Optional[str] = None):
+        image_shape = tuple(int(d) for d in image_shape)
+        if len(image_shape) != 3 or min(image_shape) < 1:
+            raise ValueError(
+                f"image_shape must be 3 positive ints (channels, height, width); got {image_shape}"
+            )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None; got {render_mode!r}"
+            )
+        self.image_shape = image_shape
+        self.render_mode = render_mode
+        self.observation_space = spaces.Box(0.0, 1.0, shape=image_shape, dtype=np.float32)
+        self.action_space = driving_action_space()
+        self._obs: Optional[np.ndarray] = None
+
+    def _random_image(self) -> np.ndarray:
+        # C_0 and C: a fresh image, independent of the past and of the action.
+        return self.np_random.random(self.image_shape, dtype=np.float32)
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed)
+        self._obs = self._random_image()
+        return self._obs, {}
+
+    def step(self, action):
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        a = check_and_clip_action(action)
+        terms = paper_reward_terms(a)
+        reward = 0.5 * (float(terms["steer"]) + float(terms["brake"]) + float(terms["throttle"]))  # eq. (8)
+        self._obs = self._random_image()
+        info = {"reward_terms": {k: float(v) for k, v in terms.items()}}
+        return self._obs, reward, False, False, info
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self._obs is None:
+            return None
+        img = self._obs[:3] if self._obs.shape[0] >= 3 else np.repeat(self._obs[:1], 3, axis=0)
+        return (np.transpose(img, (1, 2, 0)) * 255).astype(np.uint8)
+
+
+class GaussianExpert:
+    """The paper's Fake CARLA expert: actions drawn from N(a*, 0.05 I), clipped to the box.
+
+    The paper gives the covariance as "diagonal co-variance of 0.05": a variance of 0.05 per
+    component, i.e. a standard deviation of sqrt(0.05) ~ 0.224. Raw samples leave the action
+    box often, because a* sits on or near its edge: brake 0 is the lower bound, so half of all
+    raw brake samples are negative, and throttle 0.25 is only 1.1 std above 0, so 13% of raw
+    throttles are negative. We clip the samples to the box, as the environment would. This
+    matters for imitation: the clipped brake has mean E[max(0, N(0, 0.05))] = 0.224/sqrt(2 pi)
+    ~ 0.089, not 0, so a clone trained by MSE on clipped demonstrations learns brake ~ 0.09
+    (and throttle ~ 0.26) and scores a little under r(a*) = 1 (see ``expected_clipped_mean``).
+
+    Args:
+        mean: the expert's mean action, default a* = (0, 0, 0.25).
+        variance: per-component variance, default 0.05.
+        clip: clip the samples to the action box (default True).
+        seed: seeds the expert's own random generator (used by ``__call__``).
+
+    ``expert(obs, env)`` returns one action, ignoring the observation: the expert's action does
+    not depend on the (random) image.
+    """
+
+    def __init__(
+        self, mean: Sequence[float] = OPTIMAL_ACTION, variance: float = EXPERT_VARIANCE, clip: bool = True, seed: int = 0
+    ):
+        if not variance > 0:
+            raise ValueError(f"variance must be > 0; got {variance}")
+        self.mean = np.asarray(mean, dtype=np.float64)
+        if self.mean.shape != (3,):
+            raise ValueError(f"mean must have shape (3,) (steer, brake, throttle); got {self.mean.shape}")
+        self.variance = float(variance)
+        self.std = float(np.sqrt(variance))
+        self.clip = clip
+        self._space = driving_action_space()
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, obs=None, env=None) -> np.ndarray:
+        """One expert action a ~ N(a*, 0.05 I), clipped: shape (3,)."""
+        return self.sample(1, self.rng)[0]
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n expert actions, shape (n, 3), float32."""
+        a = self.mean + self.std * rng.standard_normal((n, 3))
+        if self.clip:
+            a = np.clip(a, self._space.low, self._space.high)
+        return a.astype(np.float32)
+
+    def expected_clipped_mean(self, n: int = 200_000, seed: int = 0) -> np.ndarray:
+        """Monte-Carlo mean of the (clipped) expert action: what an MSE clone converges to."""
+        return self.sample(n, np.random.default_rng(seed)).mean(axis=0)
