@@ -23,6 +23,10 @@ Every physics substep of ``dt`` seconds (several per policy step):
    are solved together with a few Gauss-Seidel passes on accumulated impulses (as Chipmunk does
    for its own constraints). When the cap binds, the axle slides: the car skids.
 
+   The impulses are summed in plain floats and applied by updating ``body.velocity`` and
+   ``body.angular_velocity`` once (the same as ``body.apply_impulse_at_world_point`` at each
+   axle, with fewer calls into Chipmunk: the substep is the env's hot path).
+
 3. ``space.step(dt)`` integrates the motion (no gravity in the plane: space.gravity = (0, 0)).
 
 The front wheels are turned by ``-steer * max_steer_angle`` relative to the body.
@@ -98,7 +102,8 @@ class CarParams:
 
         Solves throttle * F_drive = c_rr m g + c_lin v + c_quad v^2 for v >= 0.
         """
-        surplus = throttle * self.max_drive_force - self.rolling_resistance * self.mass * self.gravity
+        rolling = self.rolling_resistance * self.mass * self.gravity
+        surplus = throttle * self.max_drive_force - rolling
         if surplus <= 0:
             return 0.0
         a, b = self.quadratic_drag, self.linear_drag
@@ -124,9 +129,9 @@ class Car:
 
     >>> car = Car()
     >>> car.reset(0.0, 0.0, 0.0)
-    >>> for _ in range(50):
-    ...     car.step(0.0, 0.0, 0.25)  # 5 s at the eq. (8) optimum throttle
-    >>> round(car.speed, 1) > 5
+    >>> for _ in range(200):
+    ...     car.step(0.0, 0.0, 0.25)  # 20 s at the eq. (8) optimum throttle
+    >>> 8.0 < car.speed < car.params.steady_speed(0.25)  # about 9.1 m/s, settling at 9.8
     True
 
     Args:
@@ -316,7 +321,8 @@ class Car:
         a = self.body.angle
         c, s = math.cos(a), math.sin(a)
         af = a + self.wheel_angle
-        lat_front = -v.x * math.sin(af) + v.y * math.cos(af) + w * self._lf * math.cos(self.wheel_angle)
+        rxn_f = self._lf * math.cos(self.wheel_angle)
+        lat_front = -v.x * math.sin(af) + v.y * math.cos(af) + w * rxn_f
         lat_rear = -v.x * s + v.y * c - w * self._lr
         return lat_front, lat_rear
 

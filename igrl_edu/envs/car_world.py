@@ -7,6 +7,7 @@ with the paper's "Real CARLA" figures, say that they come from this toy world.
 from __future__ import annotations
 
 import math
+import numbers
 
 import gymnasium as gym
 import numpy as np
@@ -39,7 +40,8 @@ LANE_REWARD_WEIGHTS = {"centring": 0.5, "speed": 0.3, "heading": 0.2}
 
 #: Loose physical bounds of the observation boxes (not normalisation constants).
 SPEED_BOUND = 50.0  # m/s; the default car's top speed is about 28 m/s
-YAW_RATE_BOUND = 50.0  # rad/s
+YAW_RATE_BOUND = 50.0  # rad/s; lane observations are clipped to it
+OFFSET_BOUND = 50.0  # m; lane observations clip the offset to it (the road is 3.5 m each side)
 CURVATURE_BOUND = 1.0  # 1/m, a bend of radius 1 m
 
 #: Image observation: (channels, height, width), as the paper's CARLA camera (footnote 3).
@@ -166,23 +168,24 @@ class CarWorldEnv(gym.Env):
 
     **observation="lane"**: what a lane-keeping policy needs (names in ``LANE_OBS_NAMES``).
 
-    | Num | Observation      | Min   | Max  | Unit                                                |
-    |-----|------------------|-------|------|-----------------------------------------------------|
-    | 0   | offset           | -inf  | inf  | m, from the centreline, positive to the left         |
-    | 1   | heading_error    | -pi   | pi   | rad, yaw minus road heading                          |
-    | 2   | speed            | 0.0   | 50.0 | m/s                                                  |
-    | 3   | lateral_velocity | -50.0 | 50.0 | m/s, body frame, positive to the left                |
-    | 4   | yaw_rate         | -50.0 | 50.0 | rad/s, positive counter-clockwise                    |
-    | 5   | curvature_5m     | -1.0  | 1.0  | 1/m, road curvature 5 m ahead, positive on left bends |
-    | 6   | curvature_10m    | -1.0  | 1.0  | 1/m, 10 m ahead                                      |
-    | 7   | curvature_20m    | -1.0  | 1.0  | 1/m, 20 m ahead                                      |
+    | Num | Observation      | Min   | Max  | Unit                                        |
+    |-----|------------------|-------|------|---------------------------------------------|
+    | 0   | offset           | -50.0 | 50.0 | m, from the centreline, + = left (clipped)  |
+    | 1   | heading_error    | -pi   | pi   | rad, yaw minus road heading                 |
+    | 2   | speed            | 0.0   | 50.0 | m/s                                         |
+    | 3   | lateral_velocity | -50.0 | 50.0 | m/s, body frame, + = left                   |
+    | 4   | yaw_rate         | -50.0 | 50.0 | rad/s, + = counter-clockwise (clipped)      |
+    | 5   | curvature_5m     | -1.0  | 1.0  | 1/m, road curvature 5 m ahead, + = left bend |
+    | 6   | curvature_10m    | -1.0  | 1.0  | 1/m, 10 m ahead                             |
+    | 7   | curvature_20m    | -1.0  | 1.0  | 1/m, 20 m ahead                             |
 
     **observation="image"**: a bird's-eye view centred on the car and turned with it (the car
-    points up), the shape of the paper's CARLA camera images.
+    points up), the shape of the paper's CARLA camera images: 0.25 m per pixel, so 50 m across
+    and 22 m along the heading, 16.5 m of it ahead of the car.
 
-    | Shape         | Min | Max | Unit                                                       |
-    |---------------|-----|-----|------------------------------------------------------------|
-    | (3, 88, 200)  | 0.0 | 1.0 | RGB intensity, channels first; 0.25 m per pixel, 16.5 m ahead |
+    | Shape        | Min | Max | Unit                                       |
+    |--------------|-----|-----|--------------------------------------------|
+    | (3, 88, 200) | 0.0 | 1.0 | RGB intensity, channels first (C, H, W)    |
 
     ## Rewards
 
@@ -265,8 +268,8 @@ class CarWorldEnv(gym.Env):
             raise ValueError(
                 f"render_mode must be None or one of {RENDER_MODES}; got {render_mode!r}"
             )
-        if not (isinstance(target_speed, (int, float)) and math.isfinite(target_speed)
-                and target_speed > 0):
+        if (isinstance(target_speed, bool) or not isinstance(target_speed, numbers.Real)
+                or not math.isfinite(target_speed) or target_speed <= 0):
             raise ValueError(f"target_speed must be a positive number (m/s); got {target_speed!r}")
         if car_params is not None and not isinstance(car_params, CarParams):
             raise ValueError(f"car_params must be a CarParams or None; got {car_params!r}")
@@ -311,10 +314,9 @@ class CarWorldEnv(gym.Env):
             high = np.array([SPEED_BOUND, SPEED_BOUND, math.pi], dtype=np.float32)
             self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         elif observation == "lane":
-            inf = np.inf
-            b, w, k = SPEED_BOUND, YAW_RATE_BOUND, CURVATURE_BOUND
-            low = np.array([-inf, -math.pi, 0.0, -b, -w, -k, -k, -k], dtype=np.float32)
-            high = np.array([inf, math.pi, b, b, w, k, k, k], dtype=np.float32)
+            d, b, w, k = OFFSET_BOUND, SPEED_BOUND, YAW_RATE_BOUND, CURVATURE_BOUND
+            low = np.array([-d, -math.pi, 0.0, -b, -w, -k, -k, -k], dtype=np.float32)
+            high = np.array([d, math.pi, b, b, w, k, k, k], dtype=np.float32)
             self.observation_space = spaces.Box(low, high, dtype=np.float32)
         else:
             self.observation_space = spaces.Box(0.0, 1.0, shape=IMAGE_SHAPE, dtype=np.float32)
@@ -408,7 +410,8 @@ class CarWorldEnv(gym.Env):
         on_road = abs(offset) <= self._half_width
 
         if self._paper_reward:
-            # eq. (8) on the clipped action: 0.5 * (terms["steer"] + terms["brake"] + terms["throttle"])
+            # eq. (8) on the clipped action:
+            # reward = 0.5 * (terms["steer"] + terms["brake"] + terms["throttle"])
             reward = paper_reward(a)
             terms = {name: float(t) for name, t in paper_reward_terms(a).items()}
             terminated = False
@@ -418,7 +421,9 @@ class CarWorldEnv(gym.Env):
             speed_term = max(0.0, 1.0 - ((speed - self.target_speed) / self.target_speed) ** 2)
             heading_term = max(0.0, math.cos(heading_error))
             w = LANE_REWARD_WEIGHTS
-            reward = w["centring"] * centring + w["speed"] * speed_term + w["heading"] * heading_term
+            # reward = 0.5 * centring + 0.3 * speed + 0.2 * heading  (LANE_REWARD_WEIGHTS)
+            reward = (w["centring"] * centring + w["speed"] * speed_term
+                      + w["heading"] * heading_term)
             terms = {"centring": centring, "speed": speed_term, "heading": heading_term}
             terminated = not on_road
 
@@ -456,10 +461,10 @@ class CarWorldEnv(gym.Env):
     def _lane_obs(self, vx, vy, angle, heading_error, speed) -> np.ndarray:
         lateral = -vx * math.sin(angle) + vy * math.cos(angle)
         k5, k10, k20 = self.road.curvature_ahead(self.road_index, LANE_LOOKAHEAD)
+        offset = min(OFFSET_BOUND, max(-OFFSET_BOUND, self._offset))
+        yaw_rate = min(YAW_RATE_BOUND, max(-YAW_RATE_BOUND, self.car.body.angular_velocity))
         return np.array(
-            (self._offset, heading_error, speed, lateral, self.car.body.angular_velocity,
-             k5, k10, k20),
-            dtype=np.float32,
+            (offset, heading_error, speed, lateral, yaw_rate, k5, k10, k20), dtype=np.float32
         )
 
     def _image_obs(self, x, y, angle) -> np.ndarray:
@@ -520,12 +525,13 @@ class CarWorldEnv(gym.Env):
         if self._figure is None or not plt.fignum_exists(self._figure.number):
             self._figure, ax = plt.subplots(figsize=(6, 6))
             plot_road(ax, self.road)
-            self._car_patch = Polygon(self.car.corners(), closed=True, color=np.array(CAR_RGB) / 255)
+            car_colour = np.array(CAR_RGB) / 255
+            self._car_patch = Polygon(self.car.corners(), closed=True, color=car_colour)
             ax.add_patch(self._car_patch)
             (self._trail_line,) = ax.plot([], [], color="tab:blue", lw=1.5)
             ax.set_title("CarWorld")
         self._car_patch.set_xy(self.car.corners())
-        trail = np.asarray(self._trail)
+        trail = np.asarray(self._trail, dtype=float).reshape(-1, 2)  # empty before reset
         self._trail_line.set_data(trail[:, 0], trail[:, 1])
         self._figure.canvas.draw_idle()
         if _interactive_backend(matplotlib.get_backend()):

@@ -38,6 +38,14 @@ class LaneExpertConfig:
     integral_limit: float = 5.0  # m, anti-windup bound on the integrated speed error
     brake_gain: float = 0.5  # brake per unit of negative command
 
+    def __post_init__(self):
+        for name in ("lookahead_min", "lateral_accel_max", "preview", "brake_gain"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"LaneExpertConfig.{name} must be > 0; got {getattr(self, name)}")
+        for name in ("lookahead_time", "kp", "ki", "integral_limit"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"LaneExpertConfig.{name} must be >= 0; got {getattr(self, name)}")
+
 
 class LaneExpert:
     """Pure pursuit + PI speed control on a :class:`~igrl_edu.envs.car_world.CarWorldEnv`.

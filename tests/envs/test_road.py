@@ -37,7 +37,8 @@ def test_closed_loop(road):
     steps = np.diff(np.vstack([road.points, road.points[:1]]), axis=0)
     assert np.linalg.norm(steps, axis=1) == pytest.approx(road.spacing, rel=1e-3)
     # The heading changes smoothly all the way round, and turns by +2 pi in total.
-    turn = np.remainder(np.diff(np.append(road.heading, road.heading[0])) + np.pi, 2 * np.pi) - np.pi
+    dh = np.diff(np.append(road.heading, road.heading[0]))
+    turn = np.remainder(dh + np.pi, 2 * np.pi) - np.pi
     assert np.abs(turn).max() < 0.05
     assert turn.sum() == pytest.approx(2 * np.pi)
 
@@ -65,8 +66,8 @@ def test_curvature_signs_on_left_and_right_arcs():
     # Heading goes up through the left bend and down through the right bend.
     assert r.heading[left_k + 2] > r.heading[left_k]
     assert r.heading[right_k + 2] < r.heading[right_k]
-    # A point towards the left bend's centre has a positive offset; towards the right bend's, too
-    # (its centre lies on the right, so moving towards it gives a negative offset).
+    # Moving towards a bend's centre: the left bend's centre is on the left (offset > 0), the
+    # right bend's on the right (offset < 0).
     for k, sign in ((left_k, 1.0), (right_k, -1.0)):
         centre_dir = sign * left_normal(r.heading[k])
         p = r.points[k] + 1.0 * centre_dir
