@@ -1,0 +1,211 @@
+"""The ``igrl`` command line: train, evaluate, reproduce.
+
+    igrl train {il,pg,ppo,rri,ibrl} --env ENV_ID [--epochs N --steps-per-epoch N --seed S
+               --lr LR --gamma G --out DIR]
+    igrl evaluate DIR [--episodes N] [--deterministic]
+    igrl reproduce {fake-carla,real-carla,all} [--preset quick|paper] [--seeds N]
+                   [--device cpu|cuda] [--out DIR]
+
+Errors the user can fix (an unknown id, a bad value, an unwritable or existing --out) print
+one line that says what was expected, and exit with status 2; no traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import Optional, Sequence
+
+ALGORITHMS = ("il", "pg", "ppo", "rri", "ibrl")
+
+
+class UsageError(Exception):
+    """A problem with the command line's values."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="igrl", description="Imitation-guided RL for driving: train, evaluate, reproduce the paper.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    train = sub.add_parser("train", help="train one algorithm on a gymnasium environment")
+    train.add_argument("algorithm", choices=ALGORITHMS)
+    train.add_argument("--env", required=True, help="a registered gymnasium id, e.g. igrl_edu/CarWorld-v0")
+    train.add_argument("--epochs", type=int, help="epochs K (default: the algorithm's)")
+    train.add_argument("--steps-per-epoch", type=int, help="env steps per epoch (RL) or expert steps (il)")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--lr", type=float)
+    train.add_argument("--gamma", type=float)
+    train.add_argument("--num-envs", type=int)
+    train.add_argument("--il-dir", help="rri/ibrl: a directory written by 'igrl train il' (default: clone first)")
+    train.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    train.add_argument("--out", required=True, help="new directory for policy.pt, history.json, config.json")
+    train.add_argument("--quiet", action="store_true")
+
+    ev = sub.add_parser("evaluate", help="evaluate a trained policy directory")
+    ev.add_argument("dir")
+    ev.add_argument("--episodes", type=int, default=5)
+    ev.add_argument("--deterministic", action="store_true", help="use the mean action instead of sampling")
+    ev.add_argument("--seed", type=int, default=0)
+
+    rep = sub.add_parser("reproduce", help="reproduce the paper's Figures 2 and 3 and its Sec. 5.1 table")
+    rep.add_argument("experiment", nargs="?", default="all", choices=("fake-carla", "real-carla", "all"))
+    rep.add_argument("--preset", default="quick", choices=("quick", "paper", "tiny"))
+    rep.add_argument("--seeds", type=int, default=5)
+    rep.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
+    rep.add_argument("--workers", type=int, help="parallel worker processes (default: one per CPU core)")
+    rep.add_argument("--out", default="results")
+    return parser
+
+
+def _prepare_out(path: str) -> None:
+    if os.path.exists(path) and (not os.path.isdir(path) or os.listdir(path)):
+        raise UsageError(f"--out {path!r} already exists and is not empty; choose a new directory (nothing is overwritten)")
+    try:
+        os.makedirs(path, exist_ok=True)
+        probe = os.path.join(path, ".write-test")
+        with open(probe, "w"):
+            pass
+        os.remove(probe)
+    except OSError as err:
+        raise UsageError(f"--out {path!r} is not writable ({err.strerror}); expected a directory you can create") from err
+
+
+def _check_env_id(env_id: str) -> None:
+    import gymnasium as gym
+
+    import igrl_edu  # noqa: F401  (registers the ids)
+
+    if env_id not in gym.registry:
+        ours = sorted(k for k in gym.registry if k.startswith("igrl_edu/"))
+        raise UsageError(f"unknown environment id {env_id!r}; expected a registered gymnasium id such as {', '.join(ours)} or Pendulum-v1")
+
+
+def _expert_for(env_id: str):
+    """The scripted expert of one of our worlds, as ``expert(obs, env) -> action``."""
+    from igrl_edu.envs import CAR_WORLD_ID, FAKE_CARLA_ID
+
+    if env_id == FAKE_CARLA_ID:
+        from igrl_edu.envs.fake_carla import GaussianExpert
+
+        return GaussianExpert()
+    if env_id == CAR_WORLD_ID:
+        from igrl_edu.envs.lane_expert import LaneExpert
+
+        driver = LaneExpert()
+        return lambda obs, env: driver.act(env)
+    raise UsageError(f"'il' needs an expert; experts exist for igrl_edu/FakeCarla-v0 and igrl_edu/CarWorld-v0, not {env_id!r}")
+
+
+def _overrides(args, fields: Sequence[str]) -> dict:
+    out = {}
+    for name in fields:
+        value = getattr(args, name, None)
+        if value is not None:
+            out[name] = value
+    return out
+
+
+def _clone(args, env_id: str):
+    import gymnasium as gym
+
+    from igrl_edu.algorithms import imitation
+
+    env = gym.make(env_id)
+    n = args.steps_per_epoch or 5000
+    demos = imitation.collect_demonstrations(env, _expert_for(env_id), n, seed=args.seed)
+    env.close()
+    cfg = imitation.ImitationConfig(**_overrides(args, ["epochs", "lr"]), seed=args.seed, device=args.device)
+    return imitation.train(demos, cfg, quiet=args.quiet)
+
+
+def cmd_train(args) -> int:
+    from igrl_edu.algorithms import ibrl, policy_gradient, ppo, rri
+    from igrl_edu.policies import load_policy
+
+    _check_env_id(args.env)
+    _prepare_out(args.out)
+    common = dict(_overrides(args, ["epochs", "steps_per_epoch", "lr", "gamma", "num_envs"]), seed=args.seed, device=args.device)
+    try:
+        if args.algorithm == "il":
+            result = _clone(args, args.env)
+        elif args.algorithm == "pg":
+            result = policy_gradient.train(args.env, policy_gradient.PGConfig(**common), quiet=args.quiet)
+        elif args.algorithm == "ppo":
+            result = ppo.train(args.env, ppo.PPOConfig(**common), quiet=args.quiet)
+        else:
+            if args.il_dir:
+                il_policy = load_policy(os.path.join(args.il_dir, "policy.pt"))
+            else:
+                clone_args = argparse.Namespace(**{**vars(args), "epochs": None, "lr": None, "steps_per_epoch": None})
+                il_policy = _clone(clone_args, args.env).policy
+            if args.algorithm == "rri":
+                result = rri.train(args.env, il_policy, rri.RRIConfig(**common), quiet=args.quiet)
+            else:
+                result = ibrl.train(args.env, il_policy, ibrl.IBRLConfig(**common), quiet=args.quiet)
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+    result.save(args.out)
+    with open(os.path.join(args.out, "config.json")) as f:
+        cfg = json.load(f)
+    cfg.update(env_id=args.env, cli_algorithm=args.algorithm)
+    with open(os.path.join(args.out, "config.json"), "w") as f:
+        json.dump(cfg, f, indent=1)
+    last = result.history[-1] if result.history else {}
+    summary = {k: last[k] for k in ("epoch", "reward_per_step", "train_loss", "mean_action") if k in last}
+    print(json.dumps({"out": args.out, "epochs": len(result.history), "interrupted": result.interrupted, **summary}))
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from igrl_edu.algorithms.rollout import evaluate_policy
+    from igrl_edu.policies import load_policy
+
+    config_path, policy_path = os.path.join(args.dir, "config.json"), os.path.join(args.dir, "policy.pt")
+    for path in (config_path, policy_path):
+        if not os.path.isfile(path):
+            raise UsageError(f"{path!r} not found; expected a directory written by 'igrl train'")
+    if args.episodes < 1:
+        raise UsageError(f"--episodes must be >= 1; got {args.episodes}")
+    with open(config_path) as f:
+        env_id = json.load(f).get("env_id")
+    _check_env_id(env_id)
+    try:
+        policy = load_policy(policy_path)
+    except (ValueError, RuntimeError) as err:
+        raise UsageError(f"cannot load {policy_path!r}: {err}") from err
+    res = evaluate_policy(env_id, policy, episodes=args.episodes, deterministic=args.deterministic, seed=args.seed)
+    print(json.dumps({k: res[k] for k in ("mean_return", "std_return", "mean_reward_per_step", "mean_action", "episodes")}))
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from igrl_edu.experiments.reproduce import EXPERIMENTS, reproduce
+
+    if args.seeds < 1:
+        raise UsageError(f"--seeds must be >= 1; got {args.seeds}")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be >= 1; got {args.workers}")
+    experiments = EXPERIMENTS if args.experiment == "all" else (args.experiment,)
+    try:
+        os.makedirs(args.out, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"--out {args.out!r} is not writable ({err.strerror})") from err
+    try:
+        reproduce(experiments, args.preset, args.seeds, args.device, args.out, args.workers)
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return {"train": cmd_train, "evaluate": cmd_evaluate, "reproduce": cmd_reproduce}[args.command](args)
+    except UsageError as err:
+        print(f"igrl {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
