@@ -1,0 +1,68 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from igrl_edu.algorithms import imitation
+from igrl_edu.envs.fake_carla import GaussianExpert
+
+
+
+def test_mse_loss_by_hand():
+    # ((1-0)^2 + (2-0)^2 + (0-0)^2 + (0-1)^2) / 4 = 1.5
+    assert imitation.mse_loss(torch.tensor([[0.0, 0.0], [0.0, 1.0]]), torch.tensor([[1.0, 2.0], [0.0, 0.0]])).item() == 1.5
+
+
+def test_collect_demonstrations_records_expert_labels(tiny_env):
+    demos = imitation.collect_demonstrations(tiny_env, GaussianExpert(seed=0), 250, seed=0)
+    assert len(demos) == 250 and demos.obs.shape == (250, 1, 4, 5) and demos.act.shape == (250, 3)
+    assert demos.act[:, 1].min() >= 0  # clipped expert
+
+
+def test_noise_injection_changes_states_not_labels():
+    env = gym.make("igrl_edu/CarWorld-v0", observation="lane", reward="lane")
+    from igrl_edu.envs.lane_expert import LaneExpert
+
+    driver = LaneExpert()
+    clean = imitation.collect_demonstrations(env, lambda o, e: driver.act(e), 50, seed=0)
+    driver = LaneExpert()
+    noisy = imitation.collect_demonstrations(env, lambda o, e: driver.act(e), 50, seed=0, exec_noise_std=0.3)
+    assert torch.equal(clean.obs[0], noisy.obs[0]) and not torch.equal(clean.obs[-1], noisy.obs[-1])
+
+
+def test_clone_learns_the_clipped_expert_mean_and_fits_a_std(tiny_env):
+    expert = GaussianExpert(seed=1)
+    demos = imitation.collect_demonstrations(tiny_env, expert, 3000, seed=1)
+    cfg = imitation.ImitationConfig(epochs=8, arch="mlp", hidden=(32, 32), seed=1)
+    result = imitation.train(demos, cfg, quiet=True)
+    target = expert.expected_clipped_mean()  # (0, 0.089, 0.265): clipping moves the mean
+    mean = np.array(result.history[-1]["mean_action"])
+    assert np.abs(mean - target).max() < 0.05, mean
+    assert result.history[-1]["train_loss"] < result.history[0]["train_loss"] + 1e-9
+    # sigma fitted to the residuals: close to the clipped expert's spread, not the initial exp(-0.5)
+    clipped_std = expert.sample(100_000, np.random.default_rng(0)).std(0)
+    assert np.allclose(result.policy.std.detach().numpy(), clipped_std, atol=0.04)
+
+
+def test_fixed_std(tiny_env):
+    demos = imitation.collect_demonstrations(tiny_env, GaussianExpert(), 200)
+    result = imitation.train(demos, imitation.ImitationConfig(epochs=1, arch="mlp", std=0.1), quiet=True)
+    assert torch.allclose(result.policy.std, torch.full((3,), 0.1))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [(dict(std=-1.0), "std"), (dict(std="wide"), "std"), (dict(optimizer="sgd", lr=2.0), "eta"),
+     (dict(val_fraction=1.0), "val_fraction"), (dict(batch_size=0), "batch_size")],
+)
+def test_invalid_config(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        imitation.ImitationConfig(**kwargs)
+
+
+def test_deterministic(tiny_env):
+    demos = imitation.collect_demonstrations(tiny_env, GaussianExpert(), 300)
+    cfg = imitation.ImitationConfig(epochs=2, arch="mlp", hidden=(8,))
+    a = imitation.train(demos, cfg, quiet=True)
+    b = imitation.train(demos, cfg, quiet=True)
+    assert a.column("train_loss").tolist() == b.column("train_loss").tolist()

@@ -1,0 +1,92 @@
+import re
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import igrl_edu  # noqa: F401
+from igrl_edu.envs import FAKE_CARLA_ID
+from igrl_edu.envs.fake_carla import EXPERT_VARIANCE, FakeCarlaEnv, GaussianExpert
+
+
+def test_default_is_the_papers_image_and_batch():
+    env = gym.make(FAKE_CARLA_ID)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (3, 88, 200) and obs.dtype == np.float32 and obs.size == 52_800  # erratum 6
+    assert env.spec.max_episode_steps == 1000
+    assert 0.0 <= obs.min() and obs.max() <= 1.0
+
+
+def test_states_are_fresh_uniform_images_independent_of_the_action():
+    env = gym.make(FAKE_CARLA_ID, image_shape=(3, 20, 20))
+    obs0, _ = env.reset(seed=0)
+    obs1, *_ = env.step(np.zeros(3))
+    assert not np.array_equal(obs0, obs1)
+    assert abs(obs1.mean() - 0.5) < 0.05
+    env2 = gym.make(FAKE_CARLA_ID, image_shape=(3, 20, 20))
+    env2.reset(seed=0)
+    obs1b, *_ = env2.step(np.ones(3))
+    assert np.array_equal(obs1, obs1b)  # the next state does not depend on the action
+
+
+def test_episode_length_is_configurable():
+    env = gym.make(FAKE_CARLA_ID, image_shape=(1, 2, 2), max_episode_steps=5)
+    env.reset(seed=0)
+    for i in range(5):
+        *_, term, trunc, _ = env.step(np.zeros(3))
+    assert trunc and not term
+
+
+def test_reward_is_eq8_of_clipped_action_with_terms():
+    env = gym.make(FAKE_CARLA_ID, image_shape=(1, 2, 2))
+    env.reset(seed=0)
+    _, r, _, _, info = env.step(np.array([2.0, -1.0, 0.25]))  # clipped to (1, 0, 0.25)
+    assert r == pytest.approx(0.5)
+    assert info["reward_terms"] == {"steer": 0.0, "brake": 1.0, "throttle": -0.0}
+
+
+@pytest.mark.parametrize("bad", [(3, 88), (0, 2, 2), (3, -1, 5)])
+def test_bad_image_shape(bad):
+    with pytest.raises(ValueError, match="image_shape"):
+        FakeCarlaEnv(image_shape=bad)
+
+
+def test_bad_render_mode():
+    with pytest.raises(ValueError, match="render_mode"):
+        FakeCarlaEnv(render_mode="human")
+
+
+def test_expert_moments_and_clipping():
+    expert = GaussianExpert()
+    assert expert.std == pytest.approx(np.sqrt(EXPERT_VARIANCE))  # variance 0.05, std ~ 0.224
+    raw = GaussianExpert(clip=False).sample(200_000, np.random.default_rng(0))
+    assert np.allclose(raw.mean(0), [0, 0, 0.25], atol=0.005)
+    assert np.allclose(raw.var(0), 0.05, atol=0.002)
+    assert (raw[:, 1] < 0).mean() == pytest.approx(0.5, abs=0.01)  # half the raw brakes are negative
+    clipped = expert.expected_clipped_mean()
+    # E[max(0, N(0, s^2))] = s / sqrt(2 pi) = 0.0892
+    assert clipped[1] == pytest.approx(np.sqrt(0.05 / (2 * np.pi)), abs=0.002)
+    assert clipped[2] > 0.25  # clipping the negative throttles raises the mean
+
+
+def test_expert_is_seeded():
+    assert np.array_equal(GaussianExpert(seed=3)(), GaussianExpert(seed=3)())
+
+
+def test_docstring_action_table_matches_space():
+    doc = FakeCarlaEnv.__doc__
+    rows = re.findall(r"\|\s*(\d)\s*\|\s*(\w+)\s*\|\s*(-?[\d.]+)\s*\|\s*(-?[\d.]+)\s*\|", doc)
+    space = FakeCarlaEnv(image_shape=(1, 2, 2)).action_space
+    assert [r[1] for r in rows] == ["steer", "brake", "throttle"]
+    assert np.allclose([float(r[2]) for r in rows], space.low)
+    assert np.allclose([float(r[3]) for r in rows], space.high)
+
+
+def test_docstring_sections_and_observation_bounds():
+    doc = FakeCarlaEnv.__doc__
+    for section in ("Description", "Action Space", "Observation Space", "Rewards", "Starting State", "Episode End", "Arguments", "Version History"):
+        assert f"## {section}" in doc
+    row = re.search(r"\|\s*all\s*\|[^|]+\|\s*([\d.]+)\s*\|\s*([\d.]+)\s*\|", doc)
+    space = FakeCarlaEnv(image_shape=(1, 2, 2)).observation_space
+    assert (float(row.group(1)), float(row.group(2))) == (float(space.low.min()), float(space.high.max()))
+    assert "(3, 88, 200)" in doc
