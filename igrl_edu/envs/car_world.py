@@ -15,7 +15,7 @@ from gymnasium import spaces
 
 from igrl_edu.envs.car_physics import Car, CarParams
 from igrl_edu.envs.common import check_and_clip_action, driving_action_space
-from igrl_edu.envs.rewards import paper_reward, paper_reward_terms
+from igrl_edu.envs.rewards import paper_reward_terms
 from igrl_edu.envs.road import TWO_PI, Road, default_road, wrap_angle
 
 OBSERVATION_MODES = ("state", "lane", "image")
@@ -387,8 +387,7 @@ class CarWorldEnv(gym.Env):
         return self._observe(), info
 
     def step(self, action):
-        a = check_and_clip_action(action)
-        steer, brake, throttle = a.tolist()
+        steer, brake, throttle = a = check_and_clip_action(action)
         self.car.step(steer, brake, throttle)
         self.episode_steps += 1
 
@@ -411,9 +410,8 @@ class CarWorldEnv(gym.Env):
 
         if self._paper_reward:
             # eq. (8) on the clipped action:
-            # reward = 0.5 * (terms["steer"] + terms["brake"] + terms["throttle"])
-            reward = paper_reward(a)
-            terms = {name: float(t) for name, t in paper_reward_terms(a).items()}
+            terms = paper_reward_terms(a)
+            reward = 0.5 * (terms["steer"] + terms["brake"] + terms["throttle"])
             terminated = False
         else:
             heading_error = math.remainder(angle - road_heading, TWO_PI)

@@ -113,9 +113,9 @@ class FakeCarlaEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         a = check_and_clip_action(action)
         terms = paper_reward_terms(a)
-        reward = 0.5 * (float(terms["steer"]) + float(terms["brake"]) + float(terms["throttle"]))  # eq. (8)
+        reward = 0.5 * (terms["steer"] + terms["brake"] + terms["throttle"])  # eq. (8)
         self._obs = self._random_image()
-        info = {"reward_terms": {k: float(v) for k, v in terms.items()}}
+        info = {"reward_terms": terms}
         return self._obs, reward, False, False, info
 
     def render(self):

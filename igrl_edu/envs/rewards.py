@@ -42,12 +42,16 @@ def paper_reward_terms(action: ArrayLike) -> dict:
     """The three terms of eq. (8), before the factor 1/2.
 
     Args:
-        action: shape (3,) or (..., 3), ordered (steer, brake, throttle).
+        action: shape (3,) or (..., 3), ordered (steer, brake, throttle); a tuple of three
+            floats takes a fast path that returns floats (the environments' hot path).
 
     Returns:
         dict with ``steer`` = 1 - |a0|, ``brake`` = 1 - |a1|, ``throttle`` = -(0.25 - a2)^2,
         each of shape ``action.shape[:-1]``; the reward is 0.5 * their sum.
     """
+    if type(action) is tuple and len(action) == 3:
+        steer, brake, throttle = action
+        return {"steer": 1.0 - abs(steer), "brake": 1.0 - abs(brake), "throttle": -((TARGET_THROTTLE - throttle) ** 2)}
     a = _as_array(action)
     absf = torch.abs if isinstance(a, torch.Tensor) else np.abs
     return {
@@ -71,7 +75,7 @@ def paper_reward(action: ArrayLike):
     t = paper_reward_terms(action)
     # eq. (8): 1/2 * [(1 - |str|) + (1 - |brk|) - (0.25 - thr)^2]
     r = 0.5 * (t["steer"] + t["brake"] + t["throttle"])
-    if isinstance(r, np.ndarray) and r.ndim == 0:
+    if isinstance(r, np.ndarray) and r.ndim == 0 or isinstance(r, np.floating):
         return float(r)
     return r
 
