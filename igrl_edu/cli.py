@@ -1,7 +1,7 @@
 """The ``igrl`` command line: train, evaluate, reproduce.
 
-    igrl train {il,pg,ppo,rri,ibrl} --env ENV_ID [--epochs N --steps-per-epoch N --seed S
-               --lr LR --gamma G --out DIR]
+    igrl train {il,pg,ppo,rri,ibrl} --env ENV_ID [--env-kwargs JSON] [--epochs N
+               --steps-per-epoch N --seed S --lr LR --gamma G --num-envs N] --out DIR
     igrl evaluate DIR [--episodes N] [--deterministic]
     igrl reproduce {fake-carla,real-carla,all} [--preset quick|paper] [--seeds N]
                    [--device cpu|cuda] [--out DIR]
@@ -31,6 +31,7 @@ def _parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train", help="train one algorithm on a gymnasium environment")
     train.add_argument("algorithm", choices=ALGORITHMS)
     train.add_argument("--env", required=True, help="a registered gymnasium id, e.g. igrl_edu/CarWorld-v0")
+    train.add_argument("--env-kwargs", default="{}", help='JSON keyword arguments for gym.make, e.g. \'{"image_shape": [3, 11, 25]}\'')
     train.add_argument("--epochs", type=int, help="epochs K (default: the algorithm's)")
     train.add_argument("--steps-per-epoch", type=int, help="env steps per epoch (RL) or expert steps (il)")
     train.add_argument("--seed", type=int, default=0)
@@ -81,6 +82,16 @@ def _check_env_id(env_id: str) -> None:
         raise UsageError(f"unknown environment id {env_id!r}; expected a registered gymnasium id such as {', '.join(ours)} or Pendulum-v1")
 
 
+def _env_kwargs(text: str) -> dict:
+    try:
+        kwargs = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise UsageError(f"--env-kwargs must be a JSON object such as '{{\"image_shape\": [3, 11, 25]}}'; got {text!r}") from err
+    if not isinstance(kwargs, dict):
+        raise UsageError(f"--env-kwargs must be a JSON object; got {text!r}")
+    return kwargs
+
+
 def _expert_for(env_id: str):
     """The scripted expert of one of our worlds, as ``expert(obs, env) -> action``."""
     from igrl_edu.envs import CAR_WORLD_ID, FAKE_CARLA_ID
@@ -111,7 +122,7 @@ def _clone(args, env_id: str):
 
     from igrl_edu.algorithms import imitation
 
-    env = gym.make(env_id)
+    env = gym.make(env_id, **_env_kwargs(args.env_kwargs))
     n = args.steps_per_epoch or 5000
     demos = imitation.collect_demonstrations(env, _expert_for(env_id), n, seed=args.seed)
     env.close()
@@ -124,15 +135,17 @@ def cmd_train(args) -> int:
     from igrl_edu.policies import load_policy
 
     _check_env_id(args.env)
+    env_kwargs = _env_kwargs(args.env_kwargs)
     _prepare_out(args.out)
     common = dict(_overrides(args, ["epochs", "steps_per_epoch", "lr", "gamma", "num_envs"]), seed=args.seed, device=args.device)
+    run = dict(env_kwargs=env_kwargs, quiet=args.quiet)
     try:
         if args.algorithm == "il":
             result = _clone(args, args.env)
         elif args.algorithm == "pg":
-            result = policy_gradient.train(args.env, policy_gradient.PGConfig(**common), quiet=args.quiet)
+            result = policy_gradient.train(args.env, policy_gradient.PGConfig(**common), **run)
         elif args.algorithm == "ppo":
-            result = ppo.train(args.env, ppo.PPOConfig(**common), quiet=args.quiet)
+            result = ppo.train(args.env, ppo.PPOConfig(**common), **run)
         else:
             if args.il_dir:
                 il_policy = load_policy(os.path.join(args.il_dir, "policy.pt"))
@@ -140,15 +153,15 @@ def cmd_train(args) -> int:
                 clone_args = argparse.Namespace(**{**vars(args), "epochs": None, "lr": None, "steps_per_epoch": None})
                 il_policy = _clone(clone_args, args.env).policy
             if args.algorithm == "rri":
-                result = rri.train(args.env, il_policy, rri.RRIConfig(**common), quiet=args.quiet)
+                result = rri.train(args.env, il_policy, rri.RRIConfig(**common), **run)
             else:
-                result = ibrl.train(args.env, il_policy, ibrl.IBRLConfig(**common), quiet=args.quiet)
-    except ValueError as err:
+                result = ibrl.train(args.env, il_policy, ibrl.IBRLConfig(**common), **run)
+    except (ValueError, TypeError) as err:
         raise UsageError(str(err)) from err
     result.save(args.out)
     with open(os.path.join(args.out, "config.json")) as f:
         cfg = json.load(f)
-    cfg.update(env_id=args.env, cli_algorithm=args.algorithm)
+    cfg.update(env_id=args.env, env_kwargs=env_kwargs, cli_algorithm=args.algorithm)
     with open(os.path.join(args.out, "config.json"), "w") as f:
         json.dump(cfg, f, indent=1)
     last = result.history[-1] if result.history else {}
@@ -168,13 +181,15 @@ def cmd_evaluate(args) -> int:
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1; got {args.episodes}")
     with open(config_path) as f:
-        env_id = json.load(f).get("env_id")
+        saved = json.load(f)
+    env_id = saved.get("env_id")
     _check_env_id(env_id)
     try:
         policy = load_policy(policy_path)
     except (ValueError, RuntimeError) as err:
         raise UsageError(f"cannot load {policy_path!r}: {err}") from err
-    res = evaluate_policy(env_id, policy, episodes=args.episodes, deterministic=args.deterministic, seed=args.seed)
+    res = evaluate_policy(env_id, policy, episodes=args.episodes, deterministic=args.deterministic, seed=args.seed,
+                          env_kwargs=saved.get("env_kwargs") or {})
     print(json.dumps({k: res[k] for k in ("mean_return", "std_return", "mean_reward_per_step", "mean_action", "episodes")}))
     return 0
 

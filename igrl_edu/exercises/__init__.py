@@ -1,0 +1,73 @@
+"""Exercises in the style of Spinning Up: check your function, then train with it.
+
+Two halves:
+
+- ``checks``: ``check_discounted_returns``, ``check_gae``, ``check_clipped_surrogate`` and
+  ``check_imitation_bonus`` call your function on hand-made and random cases ((T,) and (T, N),
+  episode ends of both kinds, both signs of the advantage, ratios on both sides of the clip),
+  compare it with the library's reference and either print ``✓ ... passed N cases`` or raise
+  an ``ExerciseError`` naming the failing case, its inputs, expected and received answers and
+  a HINT that recognises common mistakes.
+- ``plug``: ``train_pg_with_student_returns``, ``train_with_student_gae``,
+  ``train_with_student_surrogate`` and ``train_ibrl_with_student_bonus`` run the library's real
+  trainer with your function swapped in (``plugged_in``), on a tiny Fake CARLA task that
+  trains in seconds.
+
+Typical use in a homework notebook::
+
+    from igrl_edu import exercises
+
+    def clipped_surrogate(ratio, adv, clip_eps):
+        ...
+
+    exercises.check_clipped_surrogate(clipped_surrogate)        # ✓ ... passed 14 cases
+    result = exercises.train_with_student_surrogate(clipped_surrogate)
+    result.column("reward_per_step")
+
+The homework notebooks are in ``notebooks/homework`` (solutions in ``notebooks/homework/solutions``).
+"""
+from igrl_edu.exercises.checks import (
+    Case,
+    ExerciseError,
+    Mistake,
+    check_clipped_surrogate,
+    check_discounted_returns,
+    check_gae,
+    check_imitation_bonus,
+    run_cases,
+)
+from igrl_edu.exercises.plug import (
+    TINY_ENV_KWARGS,
+    guarded,
+    plugged_in,
+    tiny_ibrl_config,
+    tiny_il_policy,
+    tiny_pg_config,
+    tiny_ppo_config,
+    train_ibrl_with_student_bonus,
+    train_pg_with_student_returns,
+    train_with_student_gae,
+    train_with_student_surrogate,
+)
+
+__all__ = [
+    "Case",
+    "ExerciseError",
+    "Mistake",
+    "TINY_ENV_KWARGS",
+    "check_clipped_surrogate",
+    "check_discounted_returns",
+    "check_gae",
+    "check_imitation_bonus",
+    "guarded",
+    "plugged_in",
+    "run_cases",
+    "tiny_ibrl_config",
+    "tiny_il_policy",
+    "tiny_pg_config",
+    "tiny_ppo_config",
+    "train_ibrl_with_student_bonus",
+    "train_pg_with_student_returns",
+    "train_with_student_gae",
+    "train_with_student_surrogate",
+]

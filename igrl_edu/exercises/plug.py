@@ -1,0 +1,251 @@
+"""Plug a student's function into the library's real trainers.
+
+The trainers look their math functions up as module attributes at call time
+(``ppo.gae_advantages``, ``ppo.clipped_surrogate``, ``ibrl.imitation_bonus``,
+``policy_gradient.discounted_returns``). ``plugged_in`` swaps one of them for the student's
+function inside a ``with`` block and always puts the original back, also when training raises
+or is interrupted. While plugged in, every call is guarded: a wrong shape, a non-tensor or a
+NaN stops training with an ``ExerciseError`` that says which function misbehaved.
+
+The ``train_*`` helpers run the real trainer on a tiny Fake CARLA task (1 x 4 x 5 random
+images, 100-step episodes, a 32-32 MLP) that learns visibly in a few seconds on a CPU:
+
+================================  ==========================  ===================================
+helper                            swaps                       runs
+================================  ==========================  ===================================
+``train_pg_with_student_returns``  ``discounted_returns``     Algorithm 2, Psi_t = reward-to-go
+``train_with_student_gae``        ``gae_advantages``          PPO
+``train_with_student_surrogate``  ``clipped_surrogate``       PPO
+``train_ibrl_with_student_bonus``  ``imitation_bonus``        IBRL (PPO + eq. 6 bonus)
+================================  ==========================  ===================================
+
+All return the trainer's ``TrainResult`` (``.policy``, ``.history``, ``.column(key)``).
+"""
+from __future__ import annotations
+
+import contextlib
+import functools
+from types import ModuleType
+from typing import Callable, Iterator, Optional
+
+import gymnasium as gym
+import torch
+
+from igrl_edu.algorithms import ibrl, imitation, policy_gradient, ppo
+from igrl_edu.algorithms.training import TrainResult
+from igrl_edu.envs import FAKE_CARLA_ID
+from igrl_edu.envs.fake_carla import GaussianExpert
+from igrl_edu.exercises.checks import ExerciseError
+from igrl_edu.policies import GaussianPolicy
+
+#: Fake CARLA small enough to train in seconds: 1 x 4 x 5 random images, 100-step episodes.
+TINY_ENV_KWARGS = dict(image_shape=(1, 4, 5), max_episode_steps=100)
+
+
+def tiny_ppo_config(**overrides) -> ppo.PPOConfig:
+    """PPO settings for the tiny task: 20 epochs of 500 steps (5 envs), lr 1e-3, a 32-32 MLP.
+
+    Any ``PPOConfig`` field can be overridden, e.g. ``tiny_ppo_config(epochs=40, seed=1)``.
+    """
+    settings = dict(epochs=20, steps_per_epoch=500, num_envs=5, lr=1e-3, arch="mlp", hidden=(32, 32))
+    settings.update(overrides)
+    return ppo.PPOConfig(**settings)
+
+
+def tiny_ibrl_config(**overrides) -> ibrl.IBRLConfig:
+    """The tiny PPO settings plus lambda (the paper's 0.05 unless overridden)."""
+    settings = dict(epochs=20, steps_per_epoch=500, num_envs=5, lr=1e-3, arch="mlp", hidden=(32, 32))
+    settings.update(overrides)
+    return ibrl.IBRLConfig(**settings)
+
+
+def tiny_pg_config(**overrides) -> policy_gradient.PGConfig:
+    """Algorithm 2 on the tiny task with Psi_t = discounted reward-to-go (gamma = 0.9)."""
+    settings = dict(
+        epochs=20, steps_per_epoch=500, num_envs=5, lr=1e-2, gamma=0.9, psi="reward_to_go", arch="mlp", hidden=(32, 32)
+    )
+    settings.update(overrides)
+    return policy_gradient.PGConfig(**settings)
+
+
+def guarded(fn: Callable, name: str, shape_from: int = 0) -> Callable:
+    """Wrap ``fn`` so that a bad answer during training raises a clear ``ExerciseError``.
+
+    Checked on every call: the answer is a tensor, of the shape of ``args[shape_from]``, finite,
+    and differentiable when an input requires grad.
+
+    Args:
+        fn: the student's function.
+        name: the library function it replaces (for the message).
+        shape_from: index of the positional argument whose shape the answer must have.
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        out = fn(*args, **kwargs)
+        expected = tuple(args[shape_from].shape)
+        if not isinstance(out, torch.Tensor):
+            problem = f"returned a {type(out).__name__}, not a torch.Tensor"
+        elif tuple(out.shape) != expected:
+            problem = f"returned shape {tuple(out.shape)}; the trainer needs {expected}"
+        elif not torch.isfinite(out).all():
+            problem = "returned NaN or inf"
+        elif any(isinstance(a, torch.Tensor) and a.requires_grad for a in args) and not out.requires_grad:
+            problem = "cut the autograd graph (its answer has no gradient; avoid .item(), .numpy(), .detach())"
+        else:
+            return out
+        raise ExerciseError(
+            f"during training, your function (plugged in for {name}) {problem}.\n"
+            f"HINT: run the checker on it first; it shows the failing inputs and diagnoses common mistakes.",
+            exercise=name, case="training",
+        )
+
+    return wrapper
+
+
+@contextlib.contextmanager
+def plugged_in(module: ModuleType, name: str, fn: Callable, guard: bool = True, shape_from: int = 0) -> Iterator[Callable]:
+    """Replace ``module.name`` by ``fn`` inside a ``with`` block; restore it on exit, always.
+
+    Args:
+        module: the module whose attribute the trainer looks up (e.g. ``igrl_edu.algorithms.ppo``).
+        name: the attribute (e.g. ``"clipped_surrogate"``); it must exist.
+        fn: the replacement, with the same signature.
+        guard: wrap ``fn`` with ``guarded`` (shape / type / NaN checks on every call).
+        shape_from: for the guard, the argument whose shape the answer must have.
+
+    Yields:
+        The original function (handy for comparisons inside the block).
+
+    >>> from igrl_edu.algorithms import ppo
+    >>> with plugged_in(ppo, "clipped_surrogate", my_surrogate):   # doctest: +SKIP
+    ...     result = ppo.train(...)
+    """
+    if not callable(fn):
+        raise TypeError(f"plugged_in needs a function for {module.__name__}.{name}; got {type(fn).__name__}")
+    if not hasattr(module, name):
+        raise AttributeError(f"{module.__name__} has no attribute {name!r} to replace")
+    original = getattr(module, name)
+    setattr(module, name, guarded(fn, f"{module.__name__}.{name}", shape_from) if guard else fn)
+    try:
+        yield original
+    finally:
+        setattr(module, name, original)
+
+
+def train_with_student_gae(
+    fn: Callable,
+    config: Optional[ppo.PPOConfig] = None,
+    env=FAKE_CARLA_ID,
+    env_kwargs: Optional[dict] = None,
+    policy: Optional[GaussianPolicy] = None,
+    quiet: bool = True,
+) -> TrainResult:
+    """Run ``ppo.train`` with the student's GAE in place of ``core.gae_advantages``.
+
+    Args:
+        fn: ``fn(rew, val, next_val, terminated, truncated, gamma, lam) -> adv``.
+        config: PPO settings; ``tiny_ppo_config()`` by default.
+        env, env_kwargs: the task; tiny Fake CARLA by default (``TINY_ENV_KWARGS``).
+        policy: an initial policy (a fresh one otherwise).
+        quiet: no progress bar.
+    """
+    config = config or tiny_ppo_config()
+    env_kwargs = TINY_ENV_KWARGS if env_kwargs is None and env == FAKE_CARLA_ID else env_kwargs
+    with plugged_in(ppo, "gae_advantages", fn):
+        return ppo.train(env, config, policy=policy, env_kwargs=env_kwargs, quiet=quiet, desc="PPO (your GAE)")
+
+
+def train_with_student_surrogate(
+    fn: Callable,
+    config: Optional[ppo.PPOConfig] = None,
+    env=FAKE_CARLA_ID,
+    env_kwargs: Optional[dict] = None,
+    policy: Optional[GaussianPolicy] = None,
+    quiet: bool = True,
+) -> TrainResult:
+    """Run ``ppo.train`` with the student's clipped surrogate in place of ``core.clipped_surrogate``.
+
+    The trainer minimises ``-fn(ratio, adv, clip_eps).mean()`` (see ``ppo.ppo_losses``), so
+    ``fn`` must keep the autograd graph from ``ratio``.
+
+    Args:
+        fn: ``fn(ratio, adv, clip_eps) -> per-sample objective``.
+        config: PPO settings; ``tiny_ppo_config()`` by default.
+        env, env_kwargs: the task; tiny Fake CARLA by default.
+        policy: an initial policy (a fresh one otherwise).
+        quiet: no progress bar.
+    """
+    config = config or tiny_ppo_config()
+    env_kwargs = TINY_ENV_KWARGS if env_kwargs is None and env == FAKE_CARLA_ID else env_kwargs
+    with plugged_in(ppo, "clipped_surrogate", fn):
+        return ppo.train(env, config, policy=policy, env_kwargs=env_kwargs, quiet=quiet, desc="PPO (your surrogate)")
+
+
+def train_pg_with_student_returns(
+    fn: Callable,
+    config: Optional[policy_gradient.PGConfig] = None,
+    env=FAKE_CARLA_ID,
+    env_kwargs: Optional[dict] = None,
+    policy: Optional[GaussianPolicy] = None,
+    quiet: bool = True,
+) -> TrainResult:
+    """Run Algorithm 2 (``policy_gradient.train``) with the student's reward-to-go as Psi_t.
+
+    Args:
+        fn: ``fn(rew, gamma, done) -> ret``, in place of ``core.discounted_returns``.
+        config: settings; ``tiny_pg_config()`` (psi = "reward_to_go") by default.
+        env, env_kwargs: the task; tiny Fake CARLA by default.
+        policy: an initial policy (a fresh one otherwise).
+        quiet: no progress bar.
+    """
+    config = config or tiny_pg_config()
+    env_kwargs = TINY_ENV_KWARGS if env_kwargs is None and env == FAKE_CARLA_ID else env_kwargs
+    with plugged_in(policy_gradient, "discounted_returns", fn):
+        return policy_gradient.train(env, config, policy=policy, env_kwargs=env_kwargs, quiet=quiet, desc="PG (your returns)")
+
+
+def tiny_il_policy(n_demos: int = 2000, epochs: int = 10, seed: int = 0, env_kwargs: Optional[dict] = None) -> GaussianPolicy:
+    """pi_IL for the tiny task: Algorithm 1 on ``n_demos`` samples of the paper's Gaussian expert.
+
+    The clone's std is fitted to its residuals (``ImitationConfig.std = "fit"``), so it is a
+    density that eq. (6) can use (NOTES.md erratum 8). About a second on a CPU.
+    """
+    env = gym.make(FAKE_CARLA_ID, **(env_kwargs or TINY_ENV_KWARGS))
+    try:
+        demos = imitation.collect_demonstrations(env, GaussianExpert(seed=seed), n_demos, seed=seed)
+    finally:
+        env.close()
+    config = imitation.ImitationConfig(epochs=epochs, arch="mlp", hidden=(32, 32), seed=seed)
+    return imitation.train(demos, config, quiet=True).policy
+
+
+def train_ibrl_with_student_bonus(
+    fn: Callable,
+    il_policy: Optional[GaussianPolicy] = None,
+    config: Optional[ibrl.IBRLConfig] = None,
+    env=FAKE_CARLA_ID,
+    env_kwargs: Optional[dict] = None,
+    policy: Optional[GaussianPolicy] = None,
+    quiet: bool = True,
+) -> TrainResult:
+    """Run ``ibrl.train`` with the student's eq. (6) bonus in place of ``ibrl.imitation_bonus``.
+
+    Args:
+        fn: ``fn(logp_il, logp_theta, lam) -> bonus``.
+        il_policy: pi_IL; ``tiny_il_policy()`` by default (only for the tiny task).
+        config: IBRL settings; ``tiny_ibrl_config()`` (lambda = 0.05) by default.
+        env, env_kwargs: the task; tiny Fake CARLA by default.
+        policy: an initial pi_theta (a fresh one otherwise).
+        quiet: no progress bar.
+
+    The bonus per step is in ``result.column("bonus_per_step")``, apart from the env reward.
+    """
+    config = config or tiny_ibrl_config()
+    env_kwargs = TINY_ENV_KWARGS if env_kwargs is None and env == FAKE_CARLA_ID else env_kwargs
+    if il_policy is None:
+        if env != FAKE_CARLA_ID:
+            raise ValueError("pass il_policy for tasks other than Fake CARLA")
+        il_policy = tiny_il_policy(env_kwargs=env_kwargs)
+    with plugged_in(ibrl, "imitation_bonus", fn, shape_from=1):
+        return ibrl.train(env, il_policy, config, policy=policy, env_kwargs=env_kwargs, quiet=quiet, desc="IBRL (your bonus)")

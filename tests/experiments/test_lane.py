@@ -1,0 +1,179 @@
+"""The lane experiments: demonstrations, driving, scoring, and a tiny comparison end to end."""
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+import igrl_edu  # noqa: F401
+from igrl_edu.algorithms.imitation import ImitationConfig
+from igrl_edu.envs import CAR_WORLD_MAX_STEPS
+from igrl_edu.envs.car_world import LANE_OBS_NAMES
+from igrl_edu.envs.lane_expert import LaneExpert
+from igrl_edu.experiments import lane
+from igrl_edu.experiments.stats import mean_ci
+
+#: A fast clone: one 200-step expert episode from spawn 0, a small network, few epochs.
+FAST_IL = ImitationConfig(epochs=15, hidden=(32, 32), seed=0)
+#: Spawn points far from spawn 0's stretch of road (the chicane and the bend after it).
+UNSEEN = (6, 8)
+
+
+@pytest.fixture(scope="module")
+def narrow_clone():
+    demos = lane.expert_demonstrations(1, spawn_points=(0,), seed=0)
+    return lane.clone(demos, FAST_IL)
+
+
+def test_expert_demonstrations_shapes_and_spawn_cycle():
+    demos = lane.expert_demonstrations(2, spawn_points=(0, 2), seed=0, steps_per_episode=30)
+    assert len(demos) == 60
+    assert demos.obs.shape == (60, len(LANE_OBS_NAMES)) and demos.act.shape == (60, 3)
+    assert demos.obs.dtype == torch.float32
+    # Episodes start on the centreline at spawn 0 (a straight), then 2 (in the 40 m left bend).
+    assert abs(demos.obs[0, 0]) < 1e-3 and abs(demos.obs[30, 0]) < 1e-3
+    assert demos.obs[0, 5:].abs().max() == 0 and demos.obs[30, 5:].min() == pytest.approx(1 / 40, rel=0.05)
+    low, high = demos.action_space.low, demos.action_space.high
+    assert np.all(demos.act.numpy() >= low) and np.all(demos.act.numpy() <= high)
+
+
+def test_demonstrations_are_deterministic_and_noise_changes_states_not_labels():
+    a = lane.expert_demonstrations(1, (0,), seed=3, steps_per_episode=40)
+    b = lane.expert_demonstrations(1, (0,), seed=3, steps_per_episode=40)
+    noisy = lane.expert_demonstrations(1, (0,), seed=3, exec_noise_std=0.3, steps_per_episode=40)
+    assert torch.equal(a.obs, b.obs) and torch.equal(a.act, b.act)
+    assert torch.equal(a.obs[0], noisy.obs[0]) and not torch.equal(a.obs[-1], noisy.obs[-1])
+
+
+def test_bad_arguments_raise():
+    with pytest.raises(ValueError, match="n_episodes"):
+        lane.expert_demonstrations(0)
+    with pytest.raises(TypeError, match="controller"):
+        lane.drive(None, 42)
+    with pytest.raises(ValueError, match="methods"):
+        lane.compare_methods(methods=("dagger",))
+    with pytest.raises(ValueError, match="budget"):
+        dataclasses.replace(lane.QUICK, ppo=dataclasses.replace(lane.QUICK.ppo, epochs=5))
+
+
+def test_drive_returns_a_consistent_trajectory():
+    traj = lane.drive(None, LaneExpert(), spawn_index=3, seed=1, max_steps=50, record_frames=True)
+    assert traj.steps == 50 and traj.horizon == 50
+    assert traj.xy.shape == (51, 2) and traj.actions.shape == (50, 3)
+    for arr in (traj.offsets, traj.rewards, traj.on_road, traj.distance, traj.speeds):
+        assert arr.shape == (50,)
+    assert traj.success and not traj.left_road and traj.on_road.all()
+    assert traj.final_distance == traj.distance[-1] > 0
+    assert traj.reward_per_step == pytest.approx(traj.rewards.sum() / 50)
+    assert len(traj.frames) == 51 and traj.frames[0].shape == (300, 300, 3)
+    # the start is the spawn point
+    from igrl_edu.envs.road import default_road
+
+    assert np.allclose(traj.xy[0], default_road().spawn_points[3][:2])
+
+
+def test_drive_stops_when_the_car_leaves_the_road():
+    full_right = lambda obs, env: np.array([1.0, 0.0, 0.6], dtype=np.float32)  # noqa: E731
+    traj = lane.drive(None, full_right, spawn_index=0, seed=0)
+    assert traj.left_road and not traj.success and traj.steps < CAR_WORLD_MAX_STEPS
+    assert not traj.on_road[-1] and traj.on_road[:-1].all()
+    assert abs(traj.offsets[-1]) > 3.5
+    # return / horizon: the steps after leaving the road count as 0
+    assert traj.reward_per_step < traj.rewards.mean()
+
+
+def test_expert_succeeds_from_every_spawn_point():
+    scores = lane.evaluate_lane_policy(LaneExpert(), lane.ALL_SPAWNS, seeds=(0,))
+    assert scores.success_rate == 1.0
+    assert scores.steps.tolist() == [CAR_WORLD_MAX_STEPS] * len(lane.ALL_SPAWNS)
+    assert scores.mean_distance > 0.9 * 8.0 * 20.0  # ~ target speed for 20 s
+    assert scores.reward_per_step > 0.95
+    assert scores.spawn_indices.tolist() == list(lane.ALL_SPAWNS)
+
+
+def test_evaluation_metrics_match_the_episodes(narrow_clone):
+    scores = lane.evaluate_lane_policy(narrow_clone, spawn_indices=(0, 6), seeds=(0, 1), max_steps=60)
+    assert scores.spawn_indices.tolist() == [0, 6, 0, 6] and scores.seeds.tolist() == [0, 0, 1, 1]
+    assert scores.success_rate == pytest.approx(scores.success.mean())
+    assert scores.mean_distance == pytest.approx(scores.distance.mean())
+    assert scores.reward_per_step == pytest.approx(scores.returns.mean() / 60)
+    sub = scores.subset([6])
+    assert sub.spawn_indices.tolist() == [6, 6]
+    assert set(scores.as_dict()) == set(lane.METRICS)
+
+
+def test_narrow_clone_is_worse_than_the_expert_on_unseen_spawn_points(narrow_clone):
+    expert = lane.evaluate_lane_policy(LaneExpert(), UNSEEN)
+    cloned = lane.evaluate_lane_policy(narrow_clone, UNSEEN)
+    assert expert.success_rate == 1.0
+    assert cloned.success_rate < expert.success_rate
+    assert cloned.mean_distance < expert.mean_distance
+    assert cloned.reward_per_step < expert.reward_per_step
+
+
+def tiny_preset():
+    rl = dict(steps_per_epoch=200, num_envs=2, minibatch_size=100, update_epochs=2, hidden=(16, 16))
+    return lane.LanePreset(
+        name="tiny",
+        seeds=(0, 1),
+        demos=lane.DemoSpec(n_episodes=1, spawn_points=(0,)),
+        imitation=ImitationConfig(epochs=3, hidden=(16, 16)),
+        ppo=lane.PPOConfig(epochs=3, **rl),
+        rri=lane.RRIConfig(epochs=2, value_warmup_epochs=1, init_log_std=-1.5, **rl),
+        freeze=("body.net.0",),
+        eval_spawn_indices=(0, 6),
+        eval_max_steps=40,
+    )
+
+
+def test_tiny_comparison_end_to_end():
+    preset = tiny_preset()
+    result = lane.compare_methods(preset, quiet=True)
+    assert result.methods == lane.METHODS
+    for method in lane.METHODS:
+        assert len(result.evaluations[method]) == 2 and len(result.policies[method]) == 2
+        assert result.values(method, "success_rate").shape == (2,)
+        mean, half = result.summary(method, "mean_distance")
+        assert mean == pytest.approx(mean_ci(result.values(method, "mean_distance"))[0])
+        assert np.isfinite(half)
+    rows = result.table()
+    assert [r["method"] for r in rows] == ["expert", *lane.METHODS]
+    assert [r["env_steps"] for r in rows] == [0, 0, 600, 600, 600]
+    for row in rows:
+        assert set(row) == {"method", "env_steps", *lane.METRICS}
+        assert 0.0 <= row["success_rate"][0] <= 1.0
+    text = result.format_table()
+    assert "RRI, frozen layers" in text and "±" in text
+    assert result.best("reward_per_step") in lane.METHODS
+    assert isinstance(result.separated("clone", "rri", "mean_distance"), bool)
+    steps, curves = result.curves("rri")
+    assert steps.tolist() == [400, 600] and curves.shape == (2, 2)  # after 1 warm-up epoch of 200
+    steps, curves = result.curves("ppo", "reward_per_step")
+    assert steps.tolist() == [200, 400, 600] and curves.shape == (2, 3)
+    with pytest.raises(ValueError, match="history"):
+        result.curves("clone")
+    # the frozen layer of RRI kept its cloned weights; the free run moved it
+    rri_free, rri_frozen = result.policies["rri"][0], result.policies["rri_frozen"][0]
+    clone = result.policies["clone"][0]
+    w = "body.net.0.weight"
+    assert torch.equal(rri_frozen.state_dict()[w], clone.state_dict()[w])
+    assert not torch.equal(rri_free.state_dict()[w], clone.state_dict()[w])
+
+
+def test_presets_are_valid_and_name_real_layers():
+    for preset in lane.PRESETS.values():
+        assert preset.env_steps("ppo") == preset.env_steps("rri") == preset.env_steps("rri_frozen")
+        assert preset.rri.init_log_std is not None
+        policy = lane.clone(lane.expert_demonstrations(1, (0,), steps_per_episode=20), dataclasses.replace(preset.imitation, epochs=1))
+        assert set(preset.freeze) <= set(policy.layer_names())
+
+
+def test_road_helpers():
+    # Spawn 0 (s = 14.5 m) over 160 m reaches spawn points 1..4 (every 36.5 m), not 5.
+    assert lane.spawns_covered((0,), 160.0) == (0, 1, 2, 3, 4)
+    assert lane.spawns_covered((11,), 40.0) == (0, 11)  # wraps past the start line
+    assert lane.road_curvature_at(0, 0.0) == 0.0  # a straight
+    assert lane.road_curvature_at(2, 0.0) == pytest.approx(1 / 40)  # in the 40 m left bend
+    # From spawn 6 the chicane starts with a 15 m left bend, then a 15 m right bend.
+    assert lane.road_curvature_at(6, 55.0) == pytest.approx(1 / 15)
+    assert lane.road_curvature_at(6, 80.0) == pytest.approx(-1 / 15)
