@@ -51,7 +51,9 @@ def _parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("reproduce", help="reproduce the paper's Figures 2 and 3 and its Sec. 5.1 table")
     rep.add_argument("experiment", nargs="?", default="all", choices=("fake-carla", "real-carla", "all"))
-    rep.add_argument("--preset", default="quick", choices=("quick", "paper", "tiny"))
+    rep.add_argument("--preset", default="quick", choices=("quick", "paper", "lesson", "tiny"),
+                     help="quick: the paper's experiment scaled for a CPU (default); paper: the paper's settings (GPU); "
+                          "lesson: quick with fewer epochs; tiny: a smoke test")
     rep.add_argument("--seeds", type=int, default=5)
     rep.add_argument("--device", choices=("cpu", "cuda"), default="cpu")
     rep.add_argument("--workers", type=int, help="parallel worker processes (default: one per CPU core)")

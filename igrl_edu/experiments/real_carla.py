@@ -39,6 +39,7 @@ class RealCarlaPreset:
 PRESETS = {
     "paper": RealCarlaPreset(name="paper"),
     "quick": RealCarlaPreset(name="quick"),  # already fast on a CPU: the paper's settings
+    "lesson": RealCarlaPreset(name="lesson"),  # lesson 08: the same
     "tiny": RealCarlaPreset(name="tiny", epochs=3, steps_per_epoch=200, num_envs=2, eval_episodes=1),
 }
 
