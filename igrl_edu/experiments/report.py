@@ -233,10 +233,15 @@ def _fake_carla_section(s: dict) -> str:
         else:
             lines.append(f"- Speed: {st['threshold']} was reached by IBRL in {ei['reached']}/{seeds} seeds and by baseline PPO in {ep['reached']}/{seeds}.")
         si, sp = np.mean(m["ibrl"]["final_std"]["mean"]), np.mean(m["ppo"]["final_std"]["mean"])
+        spread = f"- Spread: the final policy σ (mean over components) is {si:.3f} for IBRL and {sp:.3f} for baseline PPO"
+        if "bc" in m:
+            sc = np.mean(m["bc"]["final_std"]["mean"])
+            closer = "IBRL's" if abs(si - sc) < abs(sp - sc) else "baseline PPO's"
+            spread += f"; the clone's σ is {sc:.3f}, and {closer} σ is the closer to it"
         lines.append(
-            f"- Spread: the final policy σ (mean over components) is {si:.3f} for IBRL and {sp:.3f} for baseline PPO"
-            + (f"; the clone's σ is {np.mean(m['bc']['final_std']['mean']):.3f}." if "bc" in m else ".")
-            + " In expectation the eq. (6) bonus is −λ·KL(π_θ‖π_IL): it pulls π_θ's mean towards the clone's and holds its spread near the clone's, which costs env reward under a state-agnostic reward whose optimum is deterministic."
+            spread + ". In expectation the eq. (6) bonus is −λ·KL(π_θ‖π_IL) = λ(E[log π_IL] + H[π_θ]): a pull towards "
+            "the clone's mean and spread plus an entropy term. Under eq. (8), whose optimum is one deterministic action, "
+            "every bit of σ costs env reward per step, while the reward of the mean action does not depend on σ."
         )
         paper_says = "the paper found IBRL better than the baseline (higher reward, final action closer to a*)"
         lines.append(f"- Versus the paper: {paper_says}; compare the rows above. The paper ran one seed of each; its baseline had not converged after 150 epochs (r = 0.774 at its final mean action).")
