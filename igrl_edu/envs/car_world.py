@@ -192,7 +192,7 @@ class CarWorldEnv(gym.Env):
     Chosen with ``reward=``; ``info["reward_terms"]`` holds the named terms every step.
 
     - ``"paper"`` (default), eq. (8) with erratum 1 corrected, on the clipped action ``a``
-      (state-agnostic, computed by :func:`igrl_edu.envs.rewards.paper_reward`):
+      (state-agnostic, :func:`igrl_edu.envs.rewards.paper_reward_terms`):
 
           reward = 0.5 * [(1 - |steer|) + (1 - |brake|) - (0.25 - throttle)^2]
 
@@ -206,7 +206,9 @@ class CarWorldEnv(gym.Env):
           heading  = max(0, cos(heading_error))
           reward   = 0.5 * centring + 0.3 * speed + 0.2 * heading
 
-      (weights in ``LANE_REWARD_WEIGHTS``), so the reward lies in [0, 1].
+      (weights in ``LANE_REWARD_WEIGHTS``), so the reward lies in [0, 1]. Note that a car
+      standing still on the centreline, facing along the road, still earns 0.5 + 0.2 = 0.7 per
+      step: a local optimum that PPO from scratch can find (lesson 05 shows it).
 
     ## Starting State
 
