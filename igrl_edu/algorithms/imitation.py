@@ -179,7 +179,7 @@ def train(
     obs, act = demos.obs[train_idx], demos.act[train_idx]
     params = [p for name, p in policy.named_parameters() if name != "log_std"]
     if config.optimizer == "adam":
-        optimizer = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
+        optimizer = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay, foreach=True)
     else:
         optimizer = torch.optim.SGD(params, lr=config.lr, weight_decay=config.weight_decay)
     result = TrainResult(policy=policy, config=config)

@@ -136,8 +136,8 @@ def train(
         )
     policy.to(device).eval()
     value_fn: Optional[ValueFunction] = make_value(policy).to(device).eval() if config.psi == "baseline" else None
-    optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr)
-    vf_optimizer = torch.optim.Adam(value_fn.parameters(), lr=config.vf_lr) if value_fn is not None else None
+    optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr, foreach=True)
+    vf_optimizer = torch.optim.Adam(value_fn.parameters(), lr=config.vf_lr, foreach=True) if value_fn is not None else None
     n_steps = config.steps_per_epoch // config.num_envs
     result = TrainResult(policy=policy, config=config, value_fn=value_fn)
     start, env_steps = time.perf_counter(), 0

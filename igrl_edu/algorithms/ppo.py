@@ -196,7 +196,7 @@ def train(
     value_fn = (value_fn or make_value(policy)).to(device)
     policy.eval(), value_fn.eval()  # BatchNorm/dropout: same function at collection and update
     params = [p for p in list(policy.parameters()) + list(value_fn.parameters()) if p.requires_grad]
-    optimizer = torch.optim.Adam(params, lr=config.lr, eps=1e-5)
+    optimizer = torch.optim.Adam(params, lr=config.lr, eps=1e-5, foreach=True)  # foreach: one fused update for all tensors
 
     n_steps = config.steps_per_epoch // config.num_envs
     obs, _ = venv.reset(seed=config.seed)
@@ -263,7 +263,7 @@ def update(policy, value_fn, optimizer, params, b_obs, b_act, b_logp, b_adv, b_r
             )
             optimizer.zero_grad(set_to_none=True)
             out["loss"].backward()
-            nn.utils.clip_grad_norm_(params, config.max_grad_norm)
+            nn.utils.clip_grad_norm_(params, config.max_grad_norm, foreach=True)
             optimizer.step()
             for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac"):
                 sums[key] = sums.get(key, 0.0) + float(out[key].detach())

@@ -134,7 +134,9 @@ class GaussianPolicy(nn.Module):
     def distribution(self, obs: torch.Tensor) -> Independent:
         """pi_theta(.|s) for a batch: batch shape (B,), event shape (A,)."""
         mu = self(obs)
-        return Independent(Normal(mu, self.log_std.exp().expand_as(mu)), 1)
+        # validate_args=False: the arguments are ours and finite; validation costs a few
+        # microseconds per call on the rollout's hot path.
+        return Independent(Normal(mu, self.log_std.exp().expand_as(mu), validate_args=False), 1, validate_args=False)
 
     def log_prob(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """log pi_theta(a|s) of raw (unclipped) actions, shape (B,)."""
