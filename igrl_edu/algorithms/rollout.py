@@ -111,9 +111,14 @@ class EpisodeTracker:
         self.ret = np.zeros(num_envs)
         self.len = np.zeros(num_envs, dtype=np.int64)
 
-    def step(self, rew: np.ndarray, done: np.ndarray, returns: list, lengths: list) -> None:
+    def add(self, rew: np.ndarray) -> None:
+        """A step in which no episode ended."""
         self.ret += rew
         self.len += 1
+
+    def step(self, rew: np.ndarray, done: np.ndarray, returns: list, lengths: list) -> None:
+        """A step; append the return and length of every episode that ended."""
+        self.add(rew)
         for i in np.flatnonzero(done):
             returns.append(float(self.ret[i]))
             lengths.append(int(self.len[i]))
@@ -140,54 +145,62 @@ def collect_rollout(
         (Rollout, next_obs): the experience and the observations to continue from.
     """
     device = policy.log_std.device
+    on_cpu = device.type == "cpu"
     n_envs = venv.num_envs
     obs_shape = venv.single_observation_space.shape
     act_dim = venv.single_action_space.shape[0]
-    buf_obs = torch.empty((n_steps, n_envs, *obs_shape), dtype=torch.float32)
+    # What the env returns is stored as NumPy (no conversion per step); what the policy returns
+    # as torch. Everything becomes torch once, at the end.
+    buf_obs = np.empty((n_steps, n_envs, *obs_shape), dtype=np.float32)
+    buf_env_act = np.empty((n_steps, n_envs, act_dim), dtype=np.float32)
+    buf_rew = np.empty((n_steps, n_envs), dtype=np.float32)
+    buf_term = np.zeros((n_steps, n_envs), dtype=bool)
+    buf_trunc = np.zeros((n_steps, n_envs), dtype=bool)
     buf_act = torch.empty((n_steps, n_envs, act_dim))
-    buf_env_act = torch.empty((n_steps, n_envs, act_dim))
     buf_mean = torch.empty((n_steps, n_envs, act_dim))
     buf_logp = torch.empty((n_steps, n_envs))
-    buf_rew = torch.empty((n_steps, n_envs))
     buf_val = torch.zeros((n_steps, n_envs))
     buf_next_val = torch.zeros((n_steps, n_envs))
-    buf_term = torch.zeros((n_steps, n_envs), dtype=torch.bool)
-    buf_trunc = torch.zeros((n_steps, n_envs), dtype=torch.bool)
     returns, lengths = [], []
     final_vals = {}  # t -> (indices, V(final_obs)) for episodes truncated after step t
 
     with torch.no_grad():
         for t in range(n_steps):
-            obs_t = torch.as_tensor(obs, dtype=torch.float32)
+            buf_obs[t] = obs
+            obs_t = torch.from_numpy(buf_obs[t])
+            obs_t = obs_t if on_cpu else obs_t.to(device)
             if update_obs_norm and policy.obs_norm is not None:
-                policy.obs_norm.update(obs_t.to(device))
+                policy.obs_norm.update(obs_t)
             # Algorithm 2, line 5: a_t ~ pi_theta(a_t | s_t)
-            env_action, raw, logp, mean = policy.act(obs_t.to(device))
+            env_action, raw, logp, mean = policy.act(obs_t)
             if value_fn is not None:
-                buf_val[t] = value_fn(obs_t.to(device)).cpu()
+                buf_val[t] = value_fn(obs_t)
             # lines 6-7: r_t = r(s_t, a_t), s_{t+1} ~ p(. | s_t, a_t)
             obs, rew, term, trunc, info = venv.step(env_action)
-            buf_obs[t] = obs_t
-            buf_act[t], buf_logp[t], buf_mean[t] = raw.cpu(), logp.cpu(), mean.cpu()
-            buf_env_act[t] = torch.as_tensor(env_action)
-            buf_rew[t] = torch.as_tensor(rew, dtype=torch.float32)
-            buf_term[t], buf_trunc[t] = torch.as_tensor(term), torch.as_tensor(trunc)
-            tracker.step(rew, term | trunc, returns, lengths)
-            cut = np.flatnonzero(trunc & ~term)
-            if value_fn is not None and cut.size:
-                final = np.stack([info["final_obs"][i] for i in cut])
-                final_vals[t] = (cut, value_fn(torch.as_tensor(final, dtype=torch.float32, device=device)).cpu())
+            buf_act[t], buf_logp[t], buf_mean[t] = raw, logp, mean
+            buf_env_act[t], buf_rew[t], buf_term[t], buf_trunc[t] = env_action, rew, term, trunc
+            done = term | trunc
+            if done.any():
+                tracker.step(rew, done, returns, lengths)
+                cut = np.flatnonzero(trunc & ~term)
+                if value_fn is not None and cut.size:
+                    final = np.stack([info["final_obs"][i] for i in cut]).astype(np.float32)
+                    final_vals[t] = (cut, value_fn(torch.from_numpy(final).to(device)).cpu())
+            else:
+                tracker.add(rew)
         if value_fn is not None:
             # V(s_{t+1}): the next step's V(s_t), V(last obs) after the final step, and
             # V(final obs) where a time limit cut the episode after step t.
             buf_next_val[:-1] = buf_val[1:]
-            buf_next_val[-1] = value_fn(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu()
+            last = torch.from_numpy(np.asarray(obs, dtype=np.float32)).to(device)
+            buf_next_val[-1] = value_fn(last).cpu()
             for t, (idx, v) in final_vals.items():
                 buf_next_val[t, idx] = v
 
     rollout = Rollout(
-        buf_obs, buf_act, buf_logp, buf_rew, buf_val, buf_next_val, buf_term, buf_trunc,
-        buf_mean, buf_env_act, returns, lengths,
+        torch.from_numpy(buf_obs), buf_act, buf_logp, torch.from_numpy(buf_rew), buf_val, buf_next_val,
+        torch.from_numpy(buf_term), torch.from_numpy(buf_trunc), buf_mean, torch.from_numpy(buf_env_act),
+        returns, lengths,
     )
     return rollout, obs
 

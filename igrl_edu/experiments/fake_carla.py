@@ -45,7 +45,7 @@ class FakeCarlaPreset:
     il_epochs: int = 10  # Algorithm 1 epochs (K of Alg. 1)
     il_batch_size: int = 64  # Algorithm 1 minibatch n
     il_lr: float = 1e-3  # Algorithm 1 step size
-    threshold: float = 0.9  # reward per step that counts as "reached" for epochs-to-threshold
+    threshold: float = 0.8  # reward per step that counts as "reached" for epochs-to-threshold
     eval_steps: int = 1000  # steps of the final evaluation (one episode)
 
 

@@ -78,7 +78,8 @@ def summarise(experiment: str, runs: list, settings: dict, seeds: int, machine: 
 # ---------------------------------------------------------------------------------------------
 
 
-def _band(ax, curves, color, label):
+def _band(ax, curves, color, label, lo=-np.inf, hi=np.inf):
+    """Each seed thin, their mean thick, the 95% CI of the mean as a band clipped to [lo, hi]."""
     arr = np.asarray(curves, dtype=float)  # (seeds, epochs)
     epochs = np.arange(arr.shape[1])
     m, h = mean_ci(arr, axis=0)
@@ -86,7 +87,7 @@ def _band(ax, curves, color, label):
         ax.plot(epochs, c, color=color, alpha=0.2, lw=0.7)
     ax.plot(epochs, m, color=color, lw=2, label=f"{label} (mean of {arr.shape[0]})")
     if arr.shape[0] > 1:
-        ax.fill_between(epochs, m - h, m + h, color=color, alpha=0.25, lw=0)
+        ax.fill_between(epochs, np.maximum(m - h, lo), np.minimum(m + h, hi), color=color, alpha=0.25, lw=0)
 
 
 def figures(experiment: str, summary: dict, out_dir: str) -> list:
@@ -103,7 +104,7 @@ def figures(experiment: str, summary: dict, out_dir: str) -> list:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
         for ax, method in zip(axes, ("ppo", "ibrl")):
             if method in methods:
-                _band(ax, methods[method]["curves"]["reward_per_step"], COLORS[method], methods[method]["label"])
+                _band(ax, methods[method]["curves"]["reward_per_step"], COLORS[method], methods[method]["label"], hi=1.0)
             ax.set_xlabel("epoch (1000 env steps each)")
             ax.set_title(methods.get(method, {}).get("label", method))
             ax.axhline(1.0, color="k", ls=":", lw=1, label="r(a*) = 1")
@@ -116,9 +117,9 @@ def figures(experiment: str, summary: dict, out_dir: str) -> list:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4))
         for method, entry in methods.items():
             if "curves" in entry:
-                _band(axes[0], entry["curves"]["reward_per_step"], COLORS[method], entry["label"])
+                _band(axes[0], entry["curves"]["reward_per_step"], COLORS[method], entry["label"], hi=1.0)
                 std = np.asarray(entry["curves"]["policy_std"]).mean(axis=2)  # mean over action components
-                _band(axes[1], std, COLORS[method], entry["label"])
+                _band(axes[1], std, COLORS[method], entry["label"], lo=0.0)
             else:
                 axes[0].axhline(entry["final_reward_per_step"]["mean"], color=COLORS[method], ls="--", label=f"{entry['label']} (expected reward)")
                 axes[1].axhline(np.mean(entry["final_std"]["mean"]), color=COLORS[method], ls="--", label=entry["label"])
@@ -136,7 +137,7 @@ def figures(experiment: str, summary: dict, out_dir: str) -> list:
         axes[0].set_title("a frame of the car world (the stand-in for CARLA)")
         axes[0].axis("off")
         entry = methods["ppo"]
-        _band(axes[1], entry["curves"]["reward_per_step"], COLORS["ppo"], "PPO, 4-layer MLP")
+        _band(axes[1], entry["curves"]["reward_per_step"], COLORS["ppo"], "PPO, 4-layer MLP", hi=1.0)
         axes[1].axhline(paper.REAL_CARLA_REWARD_PER_FRAME, color="tab:red", ls="--", label="paper, final ≈ 0.84 (CARLA)")
         axes[1].axhline(1.0, color="k", ls=":", lw=1, label="r(a*) = 1")
         axes[1].set(xlabel="epoch (1000 env steps each)", ylabel="average env reward per step",
@@ -174,8 +175,9 @@ def _pair(stat: dict) -> tuple:
 def _compare(name_a: str, a: dict, name_b: str, b: dict, what: str, seeds: int) -> str:
     pa, pb = _pair(a), _pair(b)
     if intervals_separate(pa, pb):
-        hi, lo = (name_a, name_b) if pa[0] > pb[0] else (name_b, name_a)
-        return f"{hi} has the higher {what} ({format_ci(*pa)} vs {format_ci(*pb)}; the 95% intervals do not overlap)."
+        (hi, phi), (lo, plo) = ((name_a, pa), (name_b, pb)) if pa[0] > pb[0] else ((name_b, pb), (name_a, pa))
+        return (f"{hi} has the higher {what}: {format_ci(*phi)} against {format_ci(*plo)} for {lo} "
+                "(the 95% intervals do not overlap).")
     return (f"the {what} of {name_a} ({format_ci(*pa)}) and {name_b} ({format_ci(*pb)}) cannot be told apart "
             f"with {seeds} seeds (the 95% intervals overlap).")
 
@@ -200,8 +202,8 @@ def _fake_carla_section(s: dict) -> str:
     lines += [
         "Mean predicted action at the end (mean over the final states of clip(μ(s)); mean ± 95% CI over seeds):",
         "",
-        "| method | steer | brake | throttle | paper (str, brk, thr) | r(mean action) | E[r] under π | final reward/step (training) | policy σ (str, brk, thr) | epochs to reward ≥ %.2f |" % st["threshold"],
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| method | steer | brake | throttle | paper (str, brk, thr) | eq. (8) at the mean action | reward/step, deterministic policy | E[r] under π | final reward/step (training) | policy σ (str, brk, thr) | epochs to reward ≥ %.2f |" % st["threshold"],
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key, e in m.items():
         act = e["final_mean_action"]
@@ -218,7 +220,7 @@ def _fake_carla_section(s: dict) -> str:
         else:
             ett_s = f"{format_ci(ett['mean'], float('nan') if ett['ci95'] is None else ett['ci95'], 1)} ({ett['reached']}/{seeds} seeds)"
         lines.append(
-            f"| {e['label']} | {cells[0]} | {cells[1]} | {cells[2]} | {ref_s} | {format_ci(*_pair(e['mean_action_reward']))} | "
+            f"| {e['label']} | {cells[0]} | {cells[1]} | {cells[2]} | {ref_s} | {paper_reward(act['mean']):.3f} | {format_ci(*_pair(e['mean_action_reward']))} | "
             f"{exp_r} | {format_ci(*_pair(e['final_reward_per_step']))} | {std} | {ett_s} |"
         )
     lines += ["", "Under eq. (8) the paper's own final actions score r(Base) = %.3f and r(IBRL) = %.3f." % (
@@ -226,7 +228,7 @@ def _fake_carla_section(s: dict) -> str:
     lines += ["What this run shows:", ""]
     if "ppo" in m and "ibrl" in m:
         lines.append("- Final reward per step: " + _compare("IBRL", m["ibrl"]["final_reward_per_step"], "baseline PPO", m["ppo"]["final_reward_per_step"], "final reward per step", seeds))
-        lines.append("- Reward of the mean action: " + _compare("IBRL", m["ibrl"]["mean_action_reward"], "baseline PPO", m["ppo"]["mean_action_reward"], "reward of the mean action", seeds))
+        lines.append("- Deterministic policy (always the mean action): " + _compare("IBRL", m["ibrl"]["mean_action_reward"], "baseline PPO", m["ppo"]["mean_action_reward"], "reward per step of the deterministic policy", seeds))
         ei, ep = m["ibrl"]["epochs_to_threshold"], m["ppo"]["epochs_to_threshold"]
         if ei["reached"] == seeds and ep["reached"] == seeds:
             lines.append("- Speed: " + _compare("IBRL", _ett(ei), "baseline PPO", _ett(ep), f"number of epochs to reach {st['threshold']}", seeds).replace("higher", "larger"))
@@ -241,8 +243,16 @@ def _fake_carla_section(s: dict) -> str:
         lines.append(
             spread + ". In expectation the eq. (6) bonus is −λ·KL(π_θ‖π_IL) = λ(E[log π_IL] + H[π_θ]): a pull towards "
             "the clone's mean and spread plus an entropy term. Under eq. (8), whose optimum is one deterministic action, "
-            "every bit of σ costs env reward per step, while the reward of the mean action does not depend on σ."
+            "σ costs env reward per step wherever the mean lies inside the action box; the reward of the deterministic "
+            "policy does not depend on σ."
         )
+        clipped = [ACTION_NAMES[j] for j in (1, 2) if m["ppo"]["final_mean_action"]["mean"][j] < 0.005]
+        if clipped and si < sp and m["ibrl"]["final_reward_per_step"]["mean"] < m["ppo"]["final_reward_per_step"]["mean"]:
+            lines.append(
+                f"- Why baseline PPO scores more per step with the larger σ: its {' and '.join(clipped)} mean "
+                "is pushed below the box (clip(μ) = 0 in the table), so every sample below 0 is clipped to 0; IBRL keeps "
+                "its means inside the box, near the clone's, and pays for its spread on both sides."
+            )
         paper_says = "the paper found IBRL better than the baseline (higher reward, final action closer to a*)"
         lines.append(f"- Versus the paper: {paper_says}; compare the rows above. The paper ran one seed of each; its baseline had not converged after 150 epochs (r = 0.774 at its final mean action).")
     if "rri" in m and "bc" in m:
@@ -285,11 +295,16 @@ def _real_carla_section(s: dict) -> str:
         verdict = "not distinguishable from the paper's ≈ 0.84"
     lines.append(
         f"Our final reward per frame is {verdict}. The reward ignores the state, so the task is to output one action; "
-        "the car world's dynamics only change which states the MLP sees. Likely reasons for the gap in time: a 2D "
-        "physics step costs microseconds where CARLA renders and simulates a city, and vectorised cars share one "
-        "forward pass."
+        "the car world's dynamics only change which states the MLP sees. The gap in wall time is the simulator's: a "
+        "step of the car world costs tens of microseconds, where CARLA renders and simulates a town, and our cars "
+        "share one batched forward pass."
     )
     return "\n".join(lines) + "\n"
+
+
+def section(experiment: str, summary: dict) -> str:
+    """The report's markdown section for one experiment ("fake-carla" or "real-carla")."""
+    return _fake_carla_section(summary) if experiment == "fake-carla" else _real_carla_section(summary)
 
 
 def markdown(summaries: dict, totals: Optional[dict] = None) -> str:
@@ -306,9 +321,9 @@ def markdown(summaries: dict, totals: Optional[dict] = None) -> str:
             "",
         ]
     if "fake-carla" in summaries:
-        parts.append(_fake_carla_section(summaries["fake-carla"]))
+        parts.append(section("fake-carla", summaries["fake-carla"]))
         parts.append("Figures: `fake-carla/figure2.png`, `fake-carla/methods.png`.\n")
     if "real-carla" in summaries:
-        parts.append(_real_carla_section(summaries["real-carla"]))
+        parts.append(section("real-carla", summaries["real-carla"]))
         parts.append("Figure: `real-carla/figure3.png`.\n")
     return "\n".join(parts)
