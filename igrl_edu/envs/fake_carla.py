@@ -175,3 +175,7 @@ class GaussianExpert:
     def expected_clipped_mean(self, n: int = 200_000, seed: int = 0) -> np.ndarray:
         """Monte-Carlo mean of the (clipped) expert action: what an MSE clone converges to."""
         return self.sample(n, np.random.default_rng(seed)).mean(axis=0)
+
+    def expected_clipped_std(self, n: int = 200_000, seed: int = 0) -> np.ndarray:
+        """Monte-Carlo std of the (clipped) expert action: the spread a fitted clone std approaches."""
+        return self.sample(n, np.random.default_rng(seed)).astype(np.float64).std(axis=0)

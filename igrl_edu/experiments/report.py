@@ -246,12 +246,14 @@ def _fake_carla_section(s: dict) -> str:
             "σ costs env reward per step wherever the mean lies inside the action box; the reward of the deterministic "
             "policy does not depend on σ."
         )
-        clipped = [ACTION_NAMES[j] for j in (1, 2) if m["ppo"]["final_mean_action"]["mean"][j] < 0.005]
-        if clipped and si < sp and m["ibrl"]["final_reward_per_step"]["mean"] < m["ppo"]["final_reward_per_step"]["mean"]:
+        brake_clipped = m["ppo"]["final_mean_action"]["mean"][1] < 0.005
+        ppo_wins = intervals_separate(_pair(m["ppo"]["final_reward_per_step"]), _pair(m["ibrl"]["final_reward_per_step"])) and (
+            m["ppo"]["final_reward_per_step"]["mean"] > m["ibrl"]["final_reward_per_step"]["mean"])
+        if brake_clipped and si < sp and ppo_wins:
             lines.append(
-                f"- Why baseline PPO scores more per step with the larger σ: its {' and '.join(clipped)} mean "
-                "is pushed below the box (clip(μ) = 0 in the table), so every sample below 0 is clipped to 0; IBRL keeps "
-                "its means inside the box, near the clone's, and pays for its spread on both sides."
+                "- Why baseline PPO scores more per step with the larger σ: its raw brake mean is pushed below the box "
+                "(clip(μ) = 0 in the table), so most brake samples are clipped to 0, where eq. (8) costs nothing; IBRL "
+                "keeps its brake mean inside the box, near the clone's, and pays for its spread on both sides."
             )
         paper_says = "the paper found IBRL better than the baseline (higher reward, final action closer to a*)"
         lines.append(f"- Versus the paper: {paper_says}; compare the rows above. The paper ran one seed of each; its baseline had not converged after 150 epochs (r = 0.774 at its final mean action).")

@@ -69,6 +69,18 @@ def test_expert_moments_and_clipping():
     assert clipped[2] > 0.25  # clipping the negative throttles raises the mean
 
 
+def test_expert_clipped_std():
+    expert = GaussianExpert()
+    std = expert.expected_clipped_std()
+    assert std.shape == (3,)
+    # std of max(0, N(0, s^2)) = s * sqrt(1/2 - 1/(2 pi)) = 0.1305
+    assert std[1] == pytest.approx(np.sqrt(0.05 * (0.5 - 1 / (2 * np.pi))), abs=0.002)
+    assert std[0] == pytest.approx(expert.std, abs=0.003)  # steering is (almost) never clipped
+    assert 0.5 * expert.std < std[2] < expert.std  # clipping the negative throttles narrows it
+    assert np.array_equal(std, expert.expected_clipped_std())  # seeded
+    assert GaussianExpert(clip=False).expected_clipped_std() == pytest.approx([expert.std] * 3, abs=0.003)
+
+
 def test_expert_is_seeded():
     assert np.array_equal(GaussianExpert(seed=3)(), GaussianExpert(seed=3)())
 
