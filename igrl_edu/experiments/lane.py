@@ -1,8 +1,9 @@
 """The lane-keeping experiments of the lessons: brittle cloning, and RRI (paper Sec. 3.2, 6.1).
 
-The paper could not test the Reward-Reinforced Imitator (RRI: PPO started from the cloned
-weights) because on Fake CARLA cloning already solves the task. On the car world's lane task
-cloning is brittle, which leaves RL something to fix. This module holds the pieces that
+The paper did not test the Reward-Reinforced Imitator (RRI: PPO started from the cloned
+weights) because it expected cloning to solve Fake CARLA already (lessons 02 and 07 show that
+it leaves a little to improve there). On the car world's lane task cloning is brittle, which
+leaves RL much more to fix. This module holds the pieces that
 notebooks 02 and 05 call, so that the lessons only choose settings and plot:
 
     demos  = expert_demonstrations(n_episodes, spawn_points, seed, exec_noise_std)  # LaneExpert
