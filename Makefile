@@ -31,7 +31,7 @@ unit: $(STAMP)
 	$(BIN)/python -m pytest tests -q -n $(JOBS)
 
 notebooks: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python -m pytest --nbval-lax notebooks -q -n $(JOBS) --dist loadfile -p no:cacheprovider
+	$(BIN)/python -m pytest --nbval-lax notebooks -q -n $(JOBS) --dist loadfile -p no:cacheprovider
 
 test: unit notebooks
 

@@ -172,14 +172,14 @@ def _pair(stat: dict) -> tuple:
     return (stat["mean"], float("nan") if stat["ci95"] is None else stat["ci95"])
 
 
-def _compare(name_a: str, a: dict, name_b: str, b: dict, what: str, seeds: int) -> str:
+def _compare(name_a: str, a: dict, name_b: str, b: dict, what: str, seeds: int, digits: int = 3) -> str:
     pa, pb = _pair(a), _pair(b)
     if intervals_separate(pa, pb):
         (hi, phi), (lo, plo) = ((name_a, pa), (name_b, pb)) if pa[0] > pb[0] else ((name_b, pb), (name_a, pa))
-        return (f"{hi} has the higher {what}: {format_ci(*phi)} against {format_ci(*plo)} for {lo} "
+        return (f"{hi} has the higher {what}: {format_ci(*phi, digits)} against {format_ci(*plo, digits)} for {lo} "
                 "(the 95% intervals do not overlap).")
-    return (f"the {what} of {name_a} ({format_ci(*pa)}) and {name_b} ({format_ci(*pb)}) cannot be told apart "
-            f"with {seeds} seeds (the 95% intervals overlap).")
+    return (f"the {what} of {name_a} ({format_ci(*pa, digits)}) and {name_b} ({format_ci(*pb, digits)}) cannot be "
+            f"told apart with {seeds} seeds (the 95% intervals overlap).")
 
 
 def _fake_carla_section(s: dict) -> str:
@@ -231,7 +231,7 @@ def _fake_carla_section(s: dict) -> str:
         lines.append("- Deterministic policy (always the mean action): " + _compare("IBRL", m["ibrl"]["mean_action_reward"], "baseline PPO", m["ppo"]["mean_action_reward"], "reward per step of the deterministic policy", seeds))
         ei, ep = m["ibrl"]["epochs_to_threshold"], m["ppo"]["epochs_to_threshold"]
         if ei["reached"] == seeds and ep["reached"] == seeds:
-            lines.append("- Speed: " + _compare("IBRL", _ett(ei), "baseline PPO", _ett(ep), f"number of epochs to reach {st['threshold']}", seeds).replace("higher", "larger"))
+            lines.append("- Speed: " + _compare("IBRL", _ett(ei), "baseline PPO", _ett(ep), f"number of epochs to reach {st['threshold']}", seeds, digits=1).replace("higher", "larger"))
         else:
             lines.append(f"- Speed: {st['threshold']} was reached by IBRL in {ei['reached']}/{seeds} seeds and by baseline PPO in {ep['reached']}/{seeds}.")
         si, sp = np.mean(m["ibrl"]["final_std"]["mean"]), np.mean(m["ppo"]["final_std"]["mean"])
