@@ -37,7 +37,15 @@ import numpy as np
 import torch
 
 from igrl_edu.algorithms.core import discounted_returns, episode_totals, policy_gradient_loss
-from igrl_edu.algorithms.rollout import EnvLike, EpisodeTracker, Rollout, check_box_spaces, collect_rollout, make_vector_env
+from igrl_edu.algorithms.rollout import (
+    EnvLike,
+    EpisodeTracker,
+    Rollout,
+    check_box_spaces,
+    collect_rollout,
+    make_vector_env,
+    policy_for,
+)
 from igrl_edu.algorithms.training import (
     TrainResult,
     check_positive,
@@ -47,7 +55,7 @@ from igrl_edu.algorithms.training import (
     resolve_device,
     seed_everything,
 )
-from igrl_edu.policies import GaussianPolicy, ValueFunction, make_policy, make_value
+from igrl_edu.policies import GaussianPolicy, ValueFunction, make_value
 
 PSI_CHOICES = ("total", "reward_to_go", "baseline")
 
@@ -130,10 +138,7 @@ def train(
     owns_env = isinstance(env, str)
     check_box_spaces(venv)
     if policy is None:
-        policy = make_policy(
-            venv.single_observation_space, venv.single_action_space, config.arch,
-            config.hidden, config.activation, config.init_log_std,
-        )
+        policy = policy_for(venv, config)
     policy.to(device).eval()
     value_fn: Optional[ValueFunction] = make_value(policy).to(device).eval() if config.psi == "baseline" else None
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr, foreach=True)

@@ -41,7 +41,14 @@ import torch
 from torch import nn
 
 from igrl_edu.algorithms.core import clipped_surrogate, gae_advantages, normalize
-from igrl_edu.algorithms.rollout import EnvLike, EpisodeTracker, check_box_spaces, collect_rollout, make_vector_env
+from igrl_edu.algorithms.rollout import (
+    EnvLike,
+    EpisodeTracker,
+    check_box_spaces,
+    collect_rollout,
+    make_vector_env,
+    policy_for,
+)
 from igrl_edu.algorithms.training import (
     TrainResult,
     check_positive,
@@ -51,7 +58,7 @@ from igrl_edu.algorithms.training import (
     resolve_device,
     seed_everything,
 )
-from igrl_edu.policies import GaussianPolicy, ValueFunction, make_policy, make_value
+from igrl_edu.policies import GaussianPolicy, ValueFunction, make_value
 
 #: A reward bonus hook: (obs (M, *obs_shape), raw actions (M, A), log pi_theta (M,)) -> bonus (M,).
 RewardBonus = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -183,10 +190,7 @@ def train(
     owns_env = isinstance(env, str)  # close only what we opened
     check_box_spaces(venv)
     if policy is None:
-        policy = make_policy(
-            venv.single_observation_space, venv.single_action_space, config.arch,
-            config.hidden, config.activation, config.init_log_std, config.obs_norm,
-        )
+        policy = policy_for(venv, config)
     if tuple(policy.spec["obs_shape"]) != tuple(venv.single_observation_space.shape):
         raise ValueError(
             f"the policy expects observations of shape {tuple(policy.spec['obs_shape'])}; "

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 
-from igrl_edu.policies import GaussianPolicy, ValueFunction
+from igrl_edu.policies import GaussianPolicy, ValueFunction, make_policy
 
 EnvLike = Union[str, gym.Env, VectorEnv]
 
@@ -71,6 +71,15 @@ def check_box_spaces(venv: VectorEnv) -> None:
             "igrl_edu's trainers need a Box observation space and a Box action space; got "
             f"{type(obs_space).__name__} and {type(act_space).__name__}"
         )
+
+
+def policy_for(venv: VectorEnv, config, init_log_std: Optional[float] = None) -> GaussianPolicy:
+    """A new Gaussian policy for ``venv``'s spaces, with the architecture fields of a trainer's config
+    (``arch``, ``hidden``, ``activation``, ``init_log_std`` and, where it has one, ``obs_norm``)."""
+    return make_policy(
+        venv.single_observation_space, venv.single_action_space, config.arch, config.hidden, config.activation,
+        config.init_log_std if init_log_std is None else init_log_std, getattr(config, "obs_norm", False),
+    )
 
 
 @dataclass

@@ -26,9 +26,9 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from igrl_edu.algorithms import ppo
-from igrl_edu.algorithms.rollout import EnvLike, make_vector_env
+from igrl_edu.algorithms.rollout import EnvLike, make_vector_env, policy_for
 from igrl_edu.algorithms.training import TrainResult
-from igrl_edu.policies import GaussianPolicy, copy_weights, make_policy, make_value
+from igrl_edu.policies import GaussianPolicy, copy_weights, make_value
 
 
 @dataclass(frozen=True)
@@ -80,10 +80,7 @@ def train(
     into it: an ``ArchitectureMismatchError`` names both architectures if they differ.
     """
     venv = make_vector_env(env, config.num_envs, env_kwargs)
-    policy = make_policy(
-        venv.single_observation_space, venv.single_action_space, config.arch,
-        config.hidden, config.activation, obs_norm=config.obs_norm,
-    )
+    policy = policy_for(venv, config, init_log_std=0.0)  # every weight, log sigma too, comes from the clone below
     source = copy.deepcopy(il_policy) if isinstance(il_policy, GaussianPolicy) else il_policy
     copy_weights(source, policy)  # pi_theta_0 = pi_theta_IL
     if config.init_log_std is not None:

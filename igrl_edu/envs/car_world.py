@@ -492,7 +492,6 @@ class CarWorldEnv(gym.Env):
         if self._render_camera is None:
             self._render_camera = TopDownCamera(self.road, h, w, (h - 1) / 2.0, (w - 1) / 2.0,
                                                 self.road.raster_resolution)
-            cam = self._render_camera
             # Metric offsets (east, north) of the pixels near the centre, for drawing the car.
             reach = int(math.ceil(self.car.params.length / self.road.raster_resolution))
             r0, c0 = h // 2 - reach, w // 2 - reach

@@ -1,7 +1,7 @@
 """Policies and value functions: one Gaussian interface over an MLP or a CNN body."""
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import Sequence
 
 import gymnasium as gym
 import numpy as np
