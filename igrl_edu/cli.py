@@ -212,6 +212,7 @@ def cmd_reproduce(args) -> int:
         reproduce(experiments, args.preset, args.seeds, args.device, args.out, args.workers)
     except ValueError as err:
         raise UsageError(str(err)) from err
+    print(f"report: {os.path.join(args.out, 'report.md')}")
     return 0
 
 

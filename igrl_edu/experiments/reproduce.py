@@ -116,5 +116,5 @@ def reproduce(
     summaries_total = {"total_wall_time": total, "machine": machine}
     with open(os.path.join(out_dir, "report.md"), "w") as f:
         f.write(report.markdown(summaries, summaries_total))
-    log(f"wrote {os.path.join(out_dir, 'report.md')} in {total:.0f} s")
+    log(f"wrote report.md, summary.json and the figures in {total:.0f} s")
     return summaries
