@@ -37,6 +37,7 @@ import torch
 
 from igrl_edu.algorithms.training import (
     TrainResult,
+    check_integers,
     check_positive,
     check_unit_interval,
     keep_on_interrupt,
@@ -68,10 +69,7 @@ class ImitationConfig:
     device: str = "cpu"
 
     def __post_init__(self):
-        for name in ("epochs", "batch_size"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"ImitationConfig.{name} must be an integer >= 1; got {value!r}")
+        check_integers(self, ("epochs", "batch_size"))
         check_positive("ImitationConfig.lr", self.lr)
         check_positive("ImitationConfig.weight_decay", self.weight_decay, allow_zero=True)
         if not 0.0 <= self.val_fraction < 1.0:

@@ -48,6 +48,7 @@ from igrl_edu.algorithms.rollout import (
 )
 from igrl_edu.algorithms.training import (
     TrainResult,
+    check_integers,
     check_positive,
     check_unit_interval,
     keep_on_interrupt,
@@ -80,10 +81,7 @@ class PGConfig:
     device: str = "cpu"
 
     def __post_init__(self):
-        for name in ("epochs", "steps_per_epoch", "num_envs", "vf_iters"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"PGConfig.{name} must be an integer >= 1; got {value!r}")
+        check_integers(self, ("epochs", "steps_per_epoch", "num_envs", "vf_iters"))
         if self.steps_per_epoch % self.num_envs:
             raise ValueError(f"PGConfig.steps_per_epoch must be a multiple of num_envs; got {self.steps_per_epoch}, {self.num_envs}")
         if self.psi not in PSI_CHOICES:
@@ -96,13 +94,19 @@ class PGConfig:
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
 
 
+def trajectory_ends(roll: Rollout) -> torch.Tensor:
+    """Where a trajectory ends: episode ends, and the epoch's last step (the finite horizon T)."""
+    done = roll.done.clone()
+    done[-1] = True
+    return done
+
+
 def psi_weights(roll: Rollout, psi: str, gamma: float) -> torch.Tensor:
     """Psi_t for every step of a rollout, shape (T, N).
 
     ``"baseline"`` subtracts the V(s_t) recorded in the rollout.
     """
-    done = roll.done.clone()
-    done[-1] = True  # the epoch's last step closes every trajectory (finite horizon T)
+    done = trajectory_ends(roll)
     if psi == "total":
         return episode_totals(roll.rew, done)
     rtg = discounted_returns(roll.rew, gamma, done)
@@ -165,7 +169,7 @@ def train(
             value_loss = float("nan")
             if value_fn is not None:
                 # the baseline: regress V(s_t) on the reward-to-go
-                target = discounted_returns(roll.rew, config.gamma, roll.done | _last_step(roll)).flatten().to(device)
+                target = discounted_returns(roll.rew, config.gamma, trajectory_ends(roll)).flatten().to(device)
                 for _ in range(config.vf_iters):
                     v_loss = ((value_fn(b_obs) - target) ** 2).mean()
                     vf_optimizer.zero_grad(set_to_none=True)
@@ -188,9 +192,3 @@ def train(
     if owns_env:
         venv.close()
     return result
-
-
-def _last_step(roll: Rollout) -> torch.Tensor:
-    last = torch.zeros_like(roll.done)
-    last[-1] = True
-    return last

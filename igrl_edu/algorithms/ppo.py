@@ -51,6 +51,7 @@ from igrl_edu.algorithms.rollout import (
 )
 from igrl_edu.algorithms.training import (
     TrainResult,
+    check_integers,
     check_positive,
     check_unit_interval,
     keep_on_interrupt,
@@ -92,10 +93,7 @@ class PPOConfig:
     device: str = "cpu"  # "cpu" or "cuda"
 
     def __post_init__(self):
-        for name in ("epochs", "steps_per_epoch", "num_envs", "update_epochs", "minibatch_size"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"PPOConfig.{name} must be an integer >= 1; got {value!r}")
+        check_integers(self, ("epochs", "steps_per_epoch", "num_envs", "update_epochs", "minibatch_size"))
         if self.steps_per_epoch % self.num_envs:
             raise ValueError(
                 f"PPOConfig.steps_per_epoch ({self.steps_per_epoch}) must be a multiple of num_envs ({self.num_envs})"
@@ -198,7 +196,9 @@ def train(
         )
     policy.to(device)
     value_fn = (value_fn or make_value(policy)).to(device)
-    policy.eval(), value_fn.eval()  # BatchNorm/dropout: same function at collection and update
+    # BatchNorm/dropout in eval mode: the same function at collection and at update
+    policy.eval()
+    value_fn.eval()
     params = [p for p in list(policy.parameters()) + list(value_fn.parameters()) if p.requires_grad]
     optimizer = torch.optim.Adam(params, lr=config.lr, eps=1e-5, foreach=True)  # foreach: one fused update for all tensors
 

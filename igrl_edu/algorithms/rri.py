@@ -23,11 +23,10 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Optional, Sequence, Union
 
-import numpy as np
 
 from igrl_edu.algorithms import ppo
 from igrl_edu.algorithms.rollout import EnvLike, make_vector_env, policy_for
-from igrl_edu.algorithms.training import TrainResult
+from igrl_edu.algorithms.training import TrainResult, check_integers
 from igrl_edu.policies import GaussianPolicy, copy_weights, make_value
 
 
@@ -42,8 +41,7 @@ class RRIConfig(ppo.PPOConfig):
     def __post_init__(self):
         super().__post_init__()
         object.__setattr__(self, "freeze", tuple(self.freeze))
-        if not isinstance(self.value_warmup_epochs, (int, np.integer)) or self.value_warmup_epochs < 0:
-            raise ValueError(f"RRIConfig.value_warmup_epochs must be an integer >= 0; got {self.value_warmup_epochs!r}")
+        check_integers(self, ("value_warmup_epochs",), minimum=0)
 
     def ppo_config(self, **overrides) -> ppo.PPOConfig:
         fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(ppo.PPOConfig)}
@@ -100,4 +98,6 @@ def train(
     freeze_layers(policy, config.freeze)
     result = ppo.train(venv, config.ppo_config(), policy=policy, value_fn=value_fn, quiet=quiet, desc=desc)
     result.config = config
+    if isinstance(env, str):  # close only what we opened
+        venv.close()
     return result

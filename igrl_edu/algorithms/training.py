@@ -96,6 +96,14 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
+def check_integers(config, names, minimum: int = 1) -> None:
+    """Each named field of ``config`` must be an integer >= ``minimum``."""
+    for name in names:
+        value = getattr(config, name)
+        if not isinstance(value, (int, np.integer)) or value < minimum:
+            raise ValueError(f"{type(config).__name__}.{name} must be an integer >= {minimum}; got {value!r}")
+
+
 def check_positive(name: str, value, allow_zero: bool = False) -> None:
     ok = value >= 0 if allow_zero else value > 0
     if not ok:

@@ -231,7 +231,7 @@ def _fake_carla_section(s: dict) -> str:
         lines.append("- Deterministic policy (always the mean action): " + _compare("IBRL", m["ibrl"]["mean_action_reward"], "baseline PPO", m["ppo"]["mean_action_reward"], "reward per step of the deterministic policy", seeds))
         ei, ep = m["ibrl"]["epochs_to_threshold"], m["ppo"]["epochs_to_threshold"]
         if ei["reached"] == seeds and ep["reached"] == seeds:
-            lines.append("- Speed: " + _compare("IBRL", _ett(ei), "baseline PPO", _ett(ep), f"number of epochs to reach {st['threshold']}", seeds, digits=1).replace("higher", "larger"))
+            lines.append("- Speed: " + _compare("IBRL", ei, "baseline PPO", ep, f"number of epochs to reach {st['threshold']}", seeds, digits=1).replace("higher", "larger"))
         else:
             lines.append(f"- Speed: {st['threshold']} was reached by IBRL in {ei['reached']}/{seeds} seeds and by baseline PPO in {ep['reached']}/{seeds}.")
         si, sp = np.mean(m["ibrl"]["final_std"]["mean"]), np.mean(m["ppo"]["final_std"]["mean"])
@@ -260,10 +260,6 @@ def _fake_carla_section(s: dict) -> str:
     if "rri" in m and "bc" in m:
         lines.append("- RRI versus cloning alone: " + _compare("RRI", m["rri"]["final_reward_per_step"], "cloning", m["bc"]["final_reward_per_step"], "reward per step (RRI: last training epoch; cloning: evaluation)", seeds))
     return "\n".join(lines) + "\n"
-
-
-def _ett(e: dict) -> dict:
-    return {"mean": e["mean"], "ci95": e["ci95"]}
 
 
 def _real_carla_section(s: dict) -> str:
