@@ -167,3 +167,88 @@ def normalize(x: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
     does for a minibatch of one), not turned into 0.
     """
     return (x - x.mean()) / (x.std() + eps) if x.numel() > 1 else x
+
+
+# --------------------------------------------------------------------------------------------
+# Gradient clipping, and the scale of the rewards
+# --------------------------------------------------------------------------------------------
+
+
+@torch.no_grad()
+def grad_norm(params) -> torch.Tensor:
+    """||g||: the norm of the gradients of ``params`` taken as one vector (parameters without a
+    gradient count as 0). A 0-d tensor."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return torch.zeros(())
+    return torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
+
+
+def clip_factor(norm: torch.Tensor, max_norm: float) -> torch.Tensor:
+    """min(1, max_norm / (||g|| + 1e-6)): what gradient-norm clipping multiplies the gradients by.
+
+    >>> clip_factor(torch.tensor(2.0), 0.5)
+    tensor(0.2500)
+    >>> clip_factor(torch.tensor(0.1), 0.5)
+    tensor(1.)
+    """
+    return torch.clamp(max_norm / (norm + 1e-6), max=1.0)
+
+
+def discounted_running_returns(rew: torch.Tensor, done: torch.Tensor, gamma: float,
+                               start: torch.Tensor) -> torch.Tensor:
+    """The running discounted return of each env, forwards in time: R_t = gamma R_{t-1} + r_t.
+
+    What reward normalisation measures (Stable-Baselines3's ``VecNormalize(norm_reward=True)``,
+    gymnasium's ``NormalizeReward``): ``start`` is R_{-1} (N,), the return carried over from the
+    last epoch; after a step that ends an episode (``done[t]``) the next step starts from 0.
+
+    >>> discounted_running_returns(torch.tensor([[1.], [1.], [1.]]), torch.tensor([[False], [True], [False]]),
+    ...                            0.5, torch.zeros(1)).flatten()
+    tensor([1.0000, 1.5000, 1.0000])
+    """
+    out = torch.empty_like(rew)
+    running = start.to(rew.dtype)
+    for t in range(rew.shape[0]):
+        running = gamma * running + rew[t]
+        out[t] = running
+        running = running * (1.0 - done[t].to(rew.dtype))
+    return out
+
+
+class ReturnScale:
+    """Rewards divided by the running standard deviation of the discounted return (reward normalisation).
+
+    r_t <- r_t / sqrt(Var[R] + eps), R the running discounted return of ``discounted_running_returns``,
+    its variance taken over every step seen so far (Chan et al.'s parallel update, as the observation
+    normaliser does it); updated with an epoch's returns before that epoch is scaled. The rewards are
+    not centred (that would change which episodes are long), and not clipped. Its state travels in a
+    PPO snapshot, so that a resumed run scales as an uninterrupted one.
+    """
+
+    def __init__(self, num_envs: int, gamma: float, eps: float = 1e-8):
+        self.gamma, self.eps = gamma, eps
+        self.returns = torch.zeros(num_envs, dtype=torch.float64)  # R of each env's running episode
+        self.count, self.mean, self.var = 1e-4, 0.0, 1.0
+
+    def __call__(self, rew: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+        """Fold an epoch's (T, N) returns into the statistics; return its rewards scaled."""
+        returns = discounted_running_returns(rew.double(), done, self.gamma, self.returns)
+        self.returns = returns[-1] * (1.0 - done[-1].double())
+        b_mean, b_var, b_count = float(returns.mean()), float(returns.var(unbiased=False)), returns.numel()
+        delta, total = b_mean - self.mean, self.count + b_count
+        m2 = self.var * self.count + b_var * b_count + delta**2 * self.count * b_count / total
+        self.mean, self.var, self.count = self.mean + delta * b_count / total, m2 / total, total
+        return (rew / (self.var + self.eps) ** 0.5).to(rew.dtype)
+
+    @property
+    def scale(self) -> float:
+        """What the rewards are divided by now."""
+        return (self.var + self.eps) ** 0.5
+
+    def state_dict(self) -> dict:
+        return {"returns": self.returns.clone(), "count": self.count, "mean": self.mean, "var": self.var}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.returns = torch.as_tensor(state["returns"], dtype=torch.float64).clone()
+        self.count, self.mean, self.var = float(state["count"]), float(state["mean"]), float(state["var"])

@@ -47,8 +47,10 @@ import numpy as np
 import torch
 
 from igrl_edu.algorithms import checkpoint
-from igrl_edu.algorithms.config import NetworkConfig, check_bool, check_config, check_instance, check_int, check_real, check_seed
-from igrl_edu.algorithms.core import clipped_surrogate, gae_advantages, normalize
+from igrl_edu.algorithms.config import (
+    NetworkConfig, check_bool, check_choice, check_config, check_instance, check_int, check_real, check_seed,
+)
+from igrl_edu.algorithms.core import ReturnScale, clip_factor, clipped_surrogate, gae_advantages, grad_norm, normalize
 from igrl_edu.algorithms.rollout import Batch, RolloutBuffer
 from igrl_edu.algorithms.env_adapters import EnvLike, check_box_spaces, check_policy_fits, make_vector_env
 from igrl_edu.algorithms.runner import PolicyActor, Runner
@@ -65,6 +67,10 @@ from igrl_edu.policies.gaussian import gaussian_entropy, gaussian_log_prob
 
 #: A reward bonus hook: (env observations (M, *obs_shape), raw actions (M, A), log pi_theta (M,)) -> bonus (M,).
 RewardBonus = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+#: How the gradients are clipped before each Adam step (``PPOConfig.clip_grad``).
+CLIP_GRAD_MODES = ("separate", "global")
 
 
 @dataclass(frozen=True)
@@ -84,7 +90,10 @@ class PPOConfig:
     norm_adv: bool = True  # normalise advantages per minibatch
     vf_coef: float = 0.5  # c_v: weight of the value loss
     ent_coef: float = 0.0  # c_e: weight of the entropy bonus
-    max_grad_norm: float = 0.5  # global gradient-norm clip
+    max_grad_norm: float = 0.5  # gradient-norm clip (per network with clip_grad="separate")
+    clip_grad: str = "separate"  # "separate": the policy's and the value's gradients are clipped each to
+    # max_grad_norm; "global": one norm over both (the textbook form: the value's gradient can starve the policy)
+    norm_reward: bool = False  # divide rewards by the running std of the discounted return (SB3's VecNormalize)
     target_kl: Optional[float] = None  # stop an epoch's updates early above this approx. KL
     seed: int = 0  # seeds torch, numpy and the environments
     network: NetworkConfig = field(default_factory=NetworkConfig)  # policy and value networks, obs_norm, device
@@ -109,6 +118,8 @@ class PPOConfig:
         check_real(self, "vf_coef", 0.0)
         check_real(self, "ent_coef", 0.0)
         check_real(self, "max_grad_norm", 0.0, low_open=True)
+        check_choice(self, "clip_grad", CLIP_GRAD_MODES)
+        check_bool(self, "norm_reward")
         check_real(self, "target_kl", 0.0, low_open=True, optional=True)
         check_seed(self)
         check_instance(self, "network", NetworkConfig)
@@ -170,10 +181,13 @@ def update(
     With ``train_policy=False`` only the value loss is minimised (RRI's critic warm-up): the
     policy receives no gradient and stays where it is.
 
-    Returns the mean over minibatches of policy_loss, value_loss, entropy, approx_kl, clip_frac.
+    Returns the mean over minibatches of policy_loss, value_loss, entropy, approx_kl, clip_frac,
+    and of the gradients' norms before clipping and the clip factors (``GRAD_KEYS``).
     """
-    params = [p for group in optimizer.param_groups for p in group["params"]]
-    sums, count = dict.fromkeys(STAT_KEYS, 0.0), 0
+    trained = {id(p) for group in optimizer.param_groups for p in group["params"]}
+    policy_params = [p for p in policy.parameters() if id(p) in trained]
+    value_params = [p for p in value_fn.parameters() if id(p) in trained]
+    sums, count = dict.fromkeys(STAT_KEYS + GRAD_KEYS, 0.0), 0
     for _ in range(config.update_epochs):
         perm = torch.randperm(len(batch), generator=generator)
         kls = []
@@ -182,11 +196,11 @@ def update(
             loss = out["loss"] if train_policy else config.vf_coef * out["value_loss"]
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            clip_grad_norm(params, config.max_grad_norm)
+            grads = clip_gradients(policy_params, value_params, config.max_grad_norm, config.clip_grad)
             optimizer.step()
             with torch.no_grad():
-                stats = torch.stack([out[key] for key in STAT_KEYS]).tolist()  # one conversion, not five
-            for key, value in zip(STAT_KEYS, stats):
+                stats = torch.stack([out[key] for key in STAT_KEYS] + list(grads)).tolist()  # one conversion
+            for key, value in zip(STAT_KEYS + GRAD_KEYS, stats):
                 sums[key] += value
             count += 1
             kls.append(stats[STAT_KEYS.index("approx_kl")])
@@ -197,6 +211,32 @@ def update(
 
 #: The per-minibatch diagnostics that ``update`` averages.
 STAT_KEYS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
+#: The gradients' norms before clipping and what clipping multiplied them by (``clip_gradients``), also averaged.
+GRAD_KEYS = ("policy_grad_norm", "value_grad_norm", "policy_clip_factor", "value_clip_factor")
+
+
+@torch.no_grad()
+def clip_gradients(policy_params: list, value_params: list, max_norm: float, mode: str = "separate") -> tuple:
+    """Clip the gradients in place; return (||g_pi||, ||g_V||, c_pi, c_V), the norms before clipping and the factors.
+
+    "separate": g_pi <- c_pi g_pi with c_pi = min(1, max_norm / ||g_pi||), and the same for V on its own.
+    "global": both <- c g with c = min(1, max_norm / sqrt(||g_pi||^2 + ||g_V||^2)) (``clip_grad_norm`` of all).
+
+    Why separate: the value loss grows with the square of the returns' scale, the policy loss does
+    not (its advantages are normalised). With one global norm a large return scale (IBRL's eq. (6)
+    bonus with a narrow pi_IL is ~10^4 per step) makes c ~ 10^-6, and the policy's gradient, multiplied
+    by the same c, falls below Adam's eps: the policy stops moving while the losses look fine.
+    """
+    norm_pi, norm_v = grad_norm(policy_params), grad_norm(value_params)
+    if mode == "global":
+        c_pi = c_v = clip_factor(torch.sqrt(norm_pi**2 + norm_v**2), max_norm)
+    else:
+        c_pi, c_v = clip_factor(norm_pi, max_norm), clip_factor(norm_v, max_norm)
+    for params, c in ((policy_params, c_pi), (value_params, c_v)):
+        grads = [p.grad for p in params if p.grad is not None]
+        if grads:
+            torch._foreach_mul_(grads, c)
+    return norm_pi, norm_v, c_pi, c_v
 
 
 @torch.no_grad()
@@ -259,7 +299,10 @@ def train(
         ``TrainResult`` with ``history`` rows holding: epoch, phase ("value_warmup" or "rl"),
         env_steps, reward_per_step (mean env reward), bonus_per_step, episode_return, episodes,
         mean_action (clipped mu, averaged over the epoch's states), policy_std, policy_loss,
-        value_loss, entropy, approx_kl, clip_frac, lr, wall_time (s since the start).
+        value_loss, entropy, approx_kl, clip_frac, policy_grad_norm and value_grad_norm (before
+        clipping) and policy_clip_factor and value_clip_factor (what clipping multiplied them by;
+        means over the epoch's minibatches), reward_scale (what the rewards were divided by: 1
+        without ``norm_reward``), lr, wall_time (s since the start).
     """
     check_config(config, PPOConfig, "ppo.train",
                  "; IBRL and RRI have their own trainers (ibrl.train, rri.train)" if hasattr(config, "ppo") else "")
@@ -291,12 +334,16 @@ def train(
     total_epochs = value_warmup_epochs + config.epochs
     result = TrainResult(policy=policy, config=config, value_fn=value_fn)
     modules = {"policy": policy, "value_fn": value_fn}
+    scale = ReturnScale(venv.num_envs, config.gamma) if config.norm_reward else None
     first_epoch = 0
     if resume is not None:
         first_epoch = checkpoint.restore(resume, modules, optimizer, gen, runner)
         result.history = checkpoint.from_saveable(resume["history"])
+        if scale is not None:
+            scale.load_state_dict(checkpoint.from_saveable(resume["extra"])["return_scale"])
+    extra = lambda: {} if scale is None else {"return_scale": scale.state_dict()}  # noqa: E731
     start = time.perf_counter() - (result.history[-1]["wall_time"] if result.history else 0.0)
-    result.checkpoint = checkpoint.snapshot(first_epoch, modules, optimizer, gen, runner, result.history)
+    result.checkpoint = checkpoint.snapshot(first_epoch, modules, optimizer, gen, runner, result.history, extra())
 
     with keep_on_interrupt(result):
         for k in progress(total_epochs, desc, quiet, first_epoch):
@@ -315,6 +362,8 @@ def train(
                     flat = reward_bonus(env_obs.flatten(0, 1), roll.act.flatten(0, 1), roll.logp.flatten())
                 bonus = flat.reshape(rew.shape).cpu()
                 rew = rew + bonus
+            if scale is not None:  # r_t / std(R): the value's targets of order 1 whatever the reward's units
+                rew = scale(rew, roll.done)
             # eq. (4) / GAE: advantages and value targets
             adv = advantage_fn(rew, roll.val, roll.next_val, roll.terminated, roll.truncated, config.gamma, config.gae_lambda)
             ret = adv + roll.val
@@ -333,10 +382,11 @@ def train(
                 "mean_action": roll.mean_action.flatten(0, 1).mean(0).tolist(),
                 "policy_std": policy.std.tolist(),
                 **stats,
+                "reward_scale": 1.0 if scale is None else scale.scale,
                 "lr": optimizer.param_groups[0]["lr"],
                 "wall_time": time.perf_counter() - start,
             })
-            result.checkpoint = checkpoint.snapshot(k + 1, modules, optimizer, gen, runner, result.history)
+            result.checkpoint = checkpoint.snapshot(k + 1, modules, optimizer, gen, runner, result.history, extra())
         result.stage = None
     if result.interrupted:  # the policy and value after the last finished epoch, as the history says
         checkpoint.restore_weights(result.checkpoint, modules)

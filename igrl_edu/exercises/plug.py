@@ -55,9 +55,11 @@ TINY_NETWORK = NetworkConfig(arch="mlp", hidden=(32, 32))
 def tiny_ppo_config(**overrides) -> ppo.PPOConfig:
     """PPO settings for the tiny task: 20 epochs of 500 steps (5 envs), lr 1e-3, a 32-32 MLP.
 
-    Any ``PPOConfig`` field can be overridden, e.g. ``tiny_ppo_config(epochs=40, seed=1)``.
+    The gradients are clipped to one global norm (``clip_grad="global"``), the form homework 4's
+    update writes, so that a student's update and the library's train alike. Any ``PPOConfig``
+    field can be overridden, e.g. ``tiny_ppo_config(epochs=40, seed=1)``.
     """
-    settings = dict(epochs=20, steps_per_epoch=500, num_envs=5, lr=1e-3, network=TINY_NETWORK)
+    settings = dict(epochs=20, steps_per_epoch=500, num_envs=5, lr=1e-3, clip_grad="global", network=TINY_NETWORK)
     settings.update(overrides)
     return ppo.PPOConfig(**settings)
 

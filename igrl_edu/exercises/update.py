@@ -94,7 +94,8 @@ class UpdateCase:
 
 
 def _config(**overrides) -> ppo.PPOConfig:
-    settings = dict(steps_per_epoch=64, minibatch_size=16, update_epochs=2, lr=1e-2)
+    # one global gradient norm, the form the homework teaches (ppo.update clips per network by default)
+    settings = dict(steps_per_epoch=64, minibatch_size=16, update_epochs=2, lr=1e-2, clip_grad="global")
     settings.update(overrides)
     return ppo.PPOConfig(**settings)
 
