@@ -4,6 +4,10 @@
     python benchmarks/learning_curves.py --save old.json              # the same script in a checkout of the other version
     python benchmarks/learning_curves.py --compare old.json new.json
 
+Two settings of one checkout: ``--ppo FIELD=VALUE`` (repeatable) sets a ``PPOConfig`` field in
+every task's run, e.g. ``--save global.json --ppo clip_grad='"global"'`` beside ``--save
+separate.json`` (values are read as JSON, else kept as text: ``--ppo clip_grad=global`` works too).
+
 Saving into a file that exists goes on from the seeds it holds (``--seeds 8`` after a run of 4
 runs seeds 4 to 7).
 
@@ -13,7 +17,12 @@ drift apart as two seeds do. What must not change is the learning itself. This s
 PPO with the settings of ``ppo_vs_sb3.py`` (CarWorld: 100 epochs of 1000 steps; Pendulum-v1:
 ``--pendulum-epochs`` updates of 4096 steps) and the Fake CARLA quick preset
 (``--fake-carla-epochs`` epochs) for ``--seeds`` seeds, and keeps each run's curve (reward
-per step per epoch; Pendulum: the mean return of the episodes that ended in each epoch).
+per step per epoch; Pendulum: the mean return of the episodes that ended in each epoch). A
+MuJoCo task held out from the package's own, Hopper-v5 (``--tasks hopper``; needs ``pip install
+"gymnasium[mujoco]"``, a benchmark-only dependency), runs with CleanRL's continuous-PPO settings
+(2048 steps per update, 10 passes of minibatches of 64, lr 3e-4, observation normalisation, a
+64-64 MLP) for ``--hopper-epochs`` updates; its curve is the mean return of the episodes that
+ended in each update.
 
 ``--compare`` prints, per task, the two versions' mean +- standard deviation over seeds at a
 few epochs and at the end, and the difference of the means in units of its standard error
@@ -46,22 +55,43 @@ from igrl_edu.experiments import paper_fake_carla  # noqa: E402
 CARWORLD = dict(epochs=100, steps_per_epoch=1000, num_envs=4, lr=1e-3)
 PENDULUM = dict(steps_per_epoch=4096, num_envs=4, lr=1e-3, gamma=0.9, gae_lambda=0.95, update_epochs=10,
                 minibatch_size=64, clip_eps=0.2, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5)
+#: CleanRL's ppo_continuous_action.py settings for MuJoCo (its reward normalisation is PPOConfig.norm_reward).
+HOPPER = dict(steps_per_epoch=2048, num_envs=1, lr=3e-4, gamma=0.99, gae_lambda=0.95, update_epochs=10,
+              minibatch_size=64, clip_eps=0.2, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5, anneal_lr=True)
 
 
 def curve(result, key: str) -> list:
     return [float(row[key]) for row in result.history]
 
 
+def ppo_changes(pairs) -> dict:
+    """``["clip_grad=global", "norm_reward=true"]`` -> {"clip_grad": "global", "norm_reward": True}."""
+    out = {}
+    for pair in pairs or ():
+        key, _, text = pair.partition("=")
+        try:
+            out[key] = json.loads(text)
+        except json.JSONDecodeError:
+            out[key] = text
+    return out
+
+
 def run(task: str, seed: int, args) -> list:
+    changes = ppo_changes(args.ppo)
     if task == "carworld":
-        result = ppo.train(CAR_WORLD_ID, ppo.PPOConfig(**CARWORLD, seed=seed), quiet=True)
+        result = ppo.train(CAR_WORLD_ID, ppo.PPOConfig(**{**CARWORLD, **changes}, seed=seed), quiet=True)
         return curve(result, "reward_per_step")
     if task == "pendulum":
-        config = ppo.PPOConfig(**PENDULUM, epochs=args.pendulum_epochs, seed=seed,
+        config = ppo.PPOConfig(**{**PENDULUM, **changes}, epochs=args.pendulum_epochs, seed=seed,
                                network=NetworkConfig(hidden=(64, 64), init_log_std=0.0))
         return curve(ppo.train("Pendulum-v1", config, quiet=True), "episode_return")
+    if task == "hopper":
+        config = ppo.PPOConfig(**{**HOPPER, **changes}, epochs=args.hopper_epochs, seed=seed,
+                               network=NetworkConfig(hidden=(64, 64), init_log_std=0.0, obs_norm=True))
+        return curve(ppo.train("Hopper-v5", config, quiet=True), "episode_return")
     preset = paper_fake_carla.PRESETS["quick"]
-    config = dataclasses.replace(paper_fake_carla.ppo_config(preset, seed, "cpu"), epochs=args.fake_carla_epochs)
+    config = dataclasses.replace(paper_fake_carla.ppo_config(preset, seed, "cpu"), epochs=args.fake_carla_epochs,
+                                 **changes)
     return curve(ppo.train(FAKE_CARLA_ID, config, env_kwargs=paper_fake_carla.env_kwargs(preset), quiet=True),
                  "reward_per_step")
 
@@ -84,18 +114,25 @@ def compare(paths) -> None:
         worst = 0.0
         for e in range(n):
             t = welch_t(ca[:, e], cb[:, e])
-            worst = max(worst, abs(t))
+            if np.isfinite(t):
+                worst = max(worst, abs(t))
             if e in epochs:
-                print(f"| {task} | {e + 1} | {ca[:, e].mean():.3f} +- {ca[:, e].std(ddof=1):.3f} | "
-                      f"{cb[:, e].mean():.3f} +- {cb[:, e].std(ddof=1):.3f} | {len(ca)} / {len(cb)} | {t:+.2f} |")
+                print(f"| {task} | {e + 1} | {np.nanmean(ca[:, e]):.3f} +- {np.nanstd(ca[:, e], ddof=1):.3f} | "
+                      f"{np.nanmean(cb[:, e]):.3f} +- {np.nanstd(cb[:, e], ddof=1):.3f} | {len(ca)} / {len(cb)} | {t:+.2f} |")
         last = slice(max(0, n - 10), n)  # the last 10 epochs, averaged per seed
-        t = welch_t(ca[:, last].mean(1), cb[:, last].mean(1))
-        print(f"| {task} | last 10, mean | {ca[:, last].mean():.3f} +- {ca[:, last].mean(1).std(ddof=1):.3f} | "
-              f"{cb[:, last].mean():.3f} +- {cb[:, last].mean(1).std(ddof=1):.3f} | {len(ca)} / {len(cb)} | {t:+.2f} |")
+        la, lb = np.nanmean(ca[:, last], 1), np.nanmean(cb[:, last], 1)
+        t = welch_t(la, lb)
+        print(f"| {task} | last 10, mean | {la.mean():.3f} +- {la.std(ddof=1):.3f} | "
+              f"{lb.mean():.3f} +- {lb.std(ddof=1):.3f} | {len(ca)} / {len(cb)} | {t:+.2f} |")
         print(f"| {task} | largest \\|t\\| over all {n} epochs | | | | {worst:.2f} |")
 
 
 def welch_t(x, y) -> float:
+    """(mean y - mean x) / its standard error; NaN entries (an epoch in which no episode ended) left out."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    x, y = x[np.isfinite(x)], y[np.isfinite(y)]
+    if len(x) < 2 or len(y) < 2:
+        return float("nan")
     se = np.sqrt(x.var(ddof=1) / len(x) + y.var(ddof=1) / len(y))
     return float((y.mean() - x.mean()) / se) if se > 0 else 0.0
 
@@ -105,10 +142,12 @@ def main(argv=None) -> int:
     p.add_argument("--save", help="run the tasks and write their curves to this JSON file")
     p.add_argument("--compare", nargs=2, metavar=("A", "B"), help="compare two saved files")
     p.add_argument("--tasks", nargs="+", default=["carworld", "pendulum", "fake-carla"],
-                   choices=["carworld", "pendulum", "fake-carla"])
+                   choices=["carworld", "pendulum", "fake-carla", "hopper"])
     p.add_argument("--seeds", type=int, default=4, help="seeds 0..N-1 (default 4)")
     p.add_argument("--pendulum-epochs", type=int, default=25, help="Pendulum updates of 4096 steps (default 25)")
     p.add_argument("--fake-carla-epochs", type=int, default=60, help="Fake CARLA quick epochs (default 60)")
+    p.add_argument("--hopper-epochs", type=int, default=50, help="Hopper-v5 updates of 2048 steps (default 50)")
+    p.add_argument("--ppo", action="append", metavar="FIELD=VALUE", help="set a PPOConfig field in every run")
     p.add_argument("--version", default="", help="a label kept in the file (e.g. the commit)")
     args = p.parse_args(argv)
     if args.compare:

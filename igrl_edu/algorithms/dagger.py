@@ -61,6 +61,7 @@ from igrl_edu.algorithms.runner import ExpertActor, Runner
 from igrl_edu.algorithms.training import TrainResult, keep_on_interrupt, progress
 from igrl_edu.envs.experts import Expert
 from igrl_edu.policies import GaussianPolicy
+from igrl_edu.seeding import nested_seed, reset_seeds
 
 __all__ = ["BETA_SCHEDULES", "DAggerConfig", "beta_schedule", "train"]
 
@@ -103,7 +104,7 @@ class DAggerConfig:
     imitation: ImitationConfig = field(default_factory=ImitationConfig)  # Algorithm 1 for every re-fit
     select_metric: Optional[str] = None  # None: return the last policy; a key of the evaluate hook's
     # metrics: return the round whose value is highest (Ross et al.'s "best on validation")
-    seed: int = 0  # seeds the resets, the beta coin flips and the re-fits (round i: seed + i)
+    seed: int = 0  # the run's one seed: each round's resets, beta coin flips and re-fit come from its streams
 
     def __post_init__(self):
         check_int(self, "rounds", 0)
@@ -192,8 +193,10 @@ def _rounds(venv, experts, config: DAggerConfig, initial, evaluate, quiet: bool,
                 # pi_i = beta_i pi* + (1 - beta_i) pi_hat_i, run for T steps
                 result.stage = "collection"
                 learner = policy if beta < 1.0 else None
-                actor = ExpertActor(experts, config.exec_noise_std, learner=learner, beta=beta, seed=config.seed + i)
-                runner.reset(seed=config.seed + i * venv.num_envs)  # env j of round i: seed + i N + j
+                # the coin, the noise and the starts of round i: streams of the run's seed, indexed by i
+                actor = ExpertActor(experts, config.exec_noise_std, learner=learner, beta=beta, seed=config.seed,
+                                    index=(i,))
+                runner.reset(seed=reset_seeds(config.seed, "env_resets", venv.num_envs, i))
                 recorder = DemonstrationRecorder()
                 episodes = runner.run(actor, recorder, n_steps=config.steps_per_round // venv.num_envs)
                 # D_i = {(s, pi*(s))}: the states pi_i visited, labelled by the expert
@@ -208,7 +211,7 @@ def _rounds(venv, experts, config: DAggerConfig, initial, evaluate, quiet: bool,
             if data is not None:
                 # pi_hat_{i+1} <- Algorithm 1 (eq. 1) on the aggregate D
                 result.stage = "refit"
-                fit_config = dataclasses.replace(config.imitation, seed=config.seed + i)
+                fit_config = dataclasses.replace(config.imitation, seed=nested_seed(config.seed, "refits", i))
                 start_from = policy if (config.warm_start and policy is not None) else None
                 fit = imitation.train(data, fit_config, policy=start_from, quiet=True)
                 if fit.interrupted:  # Ctrl-C inside the fit: keep the last finished round's policy

@@ -49,6 +49,7 @@ from igrl_edu.algorithms.runner import ExpertActor, ExpertStep, Runner
 from igrl_edu.algorithms.training import TrainResult, keep_on_interrupt, progress, resolve_device, seed_everything
 from igrl_edu.envs.experts import Expert
 from igrl_edu.policies import GaussianPolicy, make_policy
+from igrl_edu.seeding import reset_seeds
 
 __all__ = ["ImitationConfig", "Demonstrations", "DemonstrationRecorder", "collect_demonstrations",
            "mse_loss", "fit_std", "train"]
@@ -65,7 +66,7 @@ class ImitationConfig:
     weight_decay: float = 0.0  # L2 penalty
     val_fraction: float = 0.1  # share of demonstrations held out to measure generalisation
     std: Union[str, float] = "fit"  # sigma of pi_IL: "fit" (RMS residual, MLE) or a fixed value
-    seed: int = 0  # seeds the network's initialisation, the split and the shuffling
+    seed: int = 0  # the fit's one seed: the network's initialisation, the split and the shuffling come from its streams
     network: NetworkConfig = field(default_factory=NetworkConfig)  # the policy network (and device)
 
     def __post_init__(self):
@@ -160,7 +161,9 @@ def collect_demonstrations(
             reads each sub-env's ``unwrapped`` state.
         expert: ``expert(obs, env.unwrapped) -> action``, or one per sub-env.
         n_steps: number of pairs to record (episodes restart as needed).
-        seed: the reset seed (env i gets seed + i, or pass a list); also seeds the noise.
+        seed: the run's seed: the reset seed of each env comes from its ``"demonstrations"``
+            stream (env i: ``seeding.reset_seeds(seed, "demonstrations", N)[i]``), the execution
+            noise from its ``"execution_noise"`` stream.
         exec_noise_std: Gaussian noise added to the action that is EXECUTED, while the clean
             expert action is recorded as the label (DART-style noise injection): it widens the
             states the demonstrations cover.
@@ -171,10 +174,10 @@ def collect_demonstrations(
     venv = make_vector_env(env, num_envs, env_kwargs)
     try:
         runner = Runner(venv)
-        runner.reset(seed=seed)
+        runner.reset(seed=reset_seeds(seed, "demonstrations", venv.num_envs))
         recorder = DemonstrationRecorder()
         per_env = -(-int(n_steps) // venv.num_envs)  # ceil
-        runner.run(ExpertActor(expert, exec_noise_std, seed=seed if isinstance(seed, int) else 0), recorder, n_steps=per_env)
+        runner.run(ExpertActor(expert, exec_noise_std, seed=seed), recorder, n_steps=per_env)
         source = {"expert": _name(expert), "pairs": int(n_steps), "num_envs": venv.num_envs, "seed": seed,
                   "exec_noise_std": float(exec_noise_std)}
         return recorder.demonstrations(venv, int(n_steps), source)

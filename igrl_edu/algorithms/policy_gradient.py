@@ -52,6 +52,7 @@ from igrl_edu.algorithms.rollout import Rollout, RolloutBuffer
 from igrl_edu.algorithms.env_adapters import EnvLike, check_box_spaces, check_policy_fits, make_vector_env
 from igrl_edu.algorithms.runner import PolicyActor, Runner
 from igrl_edu.algorithms.training import TrainResult, keep_on_interrupt, policy_for, progress, resolve_device, seed_everything
+from igrl_edu.seeding import reset_seeds
 from igrl_edu.policies import GaussianPolicy, ValueFunction, make_value
 
 PSI_CHOICES = ("total", "reward_to_go", "baseline")
@@ -69,7 +70,7 @@ class PGConfig:
     psi: str = "baseline"  # Psi_t of eq. (3): "total", "reward_to_go" or "baseline"
     vf_lr: float = 1e-3  # Adam step size of the baseline V(s)
     vf_iters: int = 20  # regression steps of V per epoch (psi="baseline")
-    seed: int = 0  # seeds torch, numpy and the environments
+    seed: int = 0  # the run's one seed: every stream (init, actions, env resets) comes from it (igrl_edu.seeding)
     network: NetworkConfig = field(default_factory=NetworkConfig)  # policy (and baseline) network, device
 
     def __post_init__(self):
@@ -158,7 +159,7 @@ def train(
     with keep_on_interrupt(result):
         for k in progress(config.epochs, desc, quiet):
             # line 3: s_0 ~ p_0(s_0), a fresh start every epoch (seeded once, at the first)
-            runner.reset(seed=config.seed if k == 0 else None)
+            runner.reset(seed=reset_seeds(config.seed, "env_resets", venv.num_envs) if k == 0 else None)
             # lines 4-8: run pi_theta_k for T steps
             roll = buffer.collect(runner, actor, update_obs_norm=policy.obs_norm is not None)
             # line 9: Psi_t and the eq. (3) gradient

@@ -64,6 +64,7 @@ from igrl_edu.algorithms.training import (
 )
 from igrl_edu.policies import GaussianPolicy, ValueFunction, make_value
 from igrl_edu.policies.gaussian import gaussian_entropy, gaussian_log_prob
+from igrl_edu.seeding import reset_seeds
 
 #: A reward bonus hook: (env observations (M, *obs_shape), raw actions (M, A), log pi_theta (M,)) -> bonus (M,).
 RewardBonus = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -95,7 +96,7 @@ class PPOConfig:
     # max_grad_norm; "global": one norm over both (the textbook form: the value's gradient can starve the policy)
     norm_reward: bool = False  # divide rewards by the running std of the discounted return (SB3's VecNormalize)
     target_kl: Optional[float] = None  # stop an epoch's updates early above this approx. KL
-    seed: int = 0  # seeds torch, numpy and the environments
+    seed: int = 0  # the run's one seed: every stream (init, actions, minibatches, env resets) comes from it (igrl_edu.seeding)
     network: NetworkConfig = field(default_factory=NetworkConfig)  # policy and value networks, obs_norm, device
 
     def __post_init__(self):
@@ -301,8 +302,9 @@ def train(
         mean_action (clipped mu, averaged over the epoch's states), policy_std, policy_loss,
         value_loss, entropy, approx_kl, clip_frac, policy_grad_norm and value_grad_norm (before
         clipping) and policy_clip_factor and value_clip_factor (what clipping multiplied them by;
-        means over the epoch's minibatches), reward_scale (what the rewards were divided by: 1
-        without ``norm_reward``), lr, wall_time (s since the start).
+        means over the epoch's minibatches), policy_step (|theta_{k+1} - theta_k|, how far the
+        epoch's update moved the policy's parameters), reward_scale (what the rewards were divided
+        by: 1 without ``norm_reward``), lr, wall_time (s since the start).
     """
     check_config(config, PPOConfig, "ppo.train",
                  "; IBRL and RRI have their own trainers (ibrl.train, rri.train)" if hasattr(config, "ppo") else "")
@@ -325,7 +327,7 @@ def train(
     optimizer = torch.optim.Adam(params, lr=config.lr, eps=1e-5, fused=True)
 
     runner = Runner(venv, policy.obs_norm, device)
-    runner.reset(seed=config.seed)
+    runner.reset(seed=reset_seeds(config.seed, "env_resets", venv.num_envs))  # one start per env, no seed shared
     # V(x_t), log pi(a_t|x_t) and clip(mu(x_t)): computed by the buffer after each epoch, in one pass
     actor = PolicyActor(policy, log_probs=False)
     keep_env_obs = reward_bonus is not None and policy.obs_norm is not None  # pi_IL reads raw observations
@@ -369,8 +371,11 @@ def train(
             ret = adv + roll.val
             # Algorithm 2, lines 9-10, as PPO does them: minibatch epochs of ascent on eq. (5)
             batch = Batch(roll.obs.flatten(0, 1), roll.act.flatten(0, 1), roll.logp.flatten(), adv.flatten(), ret.flatten())
+            theta = torch.nn.utils.parameters_to_vector(policy.parameters()).detach().clone()
             stats = update_fn(policy, value_fn, optimizer, batch.to(device), config, gen, surrogate_fn,
                               train_policy=not warming_up)
+            with torch.no_grad():  # how far this epoch's update moved pi_theta: |theta_{k+1} - theta_k|
+                policy_step = float((torch.nn.utils.parameters_to_vector(policy.parameters()) - theta).norm())
             result.history.append({
                 "epoch": k,
                 "phase": result.stage,
@@ -382,6 +387,7 @@ def train(
                 "mean_action": roll.mean_action.flatten(0, 1).mean(0).tolist(),
                 "policy_std": policy.std.tolist(),
                 **stats,
+                "policy_step": policy_step,
                 "reward_scale": 1.0 if scale is None else scale.scale,
                 "lr": optimizer.param_groups[0]["lr"],
                 "wall_time": time.perf_counter() - start,

@@ -37,6 +37,7 @@ from gymnasium.vector import VectorEnv
 
 from igrl_edu.algorithms.env_adapters import EnvLike, check_box_spaces, check_policy_fits, make_vector_env, unwrapped_envs
 from igrl_edu.envs.experts import Expert
+from igrl_edu import seeding
 from igrl_edu.policies import GaussianPolicy, RunningNorm, ValueFunction
 
 
@@ -95,7 +96,9 @@ class ExpertActor:
         learner, beta: DAgger's mixture -- in each env, each step, the expert's action is sent
             with probability ``beta`` and the learner's (deterministic) action otherwise. The
             label is always the expert's. ``learner=None`` means beta = 1.
-        seed: seeds the noise and the mixture's coin flips.
+        seed, index: the run's seed and the stream's index (DAgger: the round): the noise and
+            the mixture's coin flips come from the run's ``"execution_noise"`` stream
+            (``igrl_edu.seeding``).
     """
 
     def __init__(
@@ -105,6 +108,7 @@ class ExpertActor:
         learner: Optional[GaussianPolicy] = None,
         beta: float = 1.0,
         seed: int = 0,
+        index: Sequence[int] = (),
     ):
         if not 0.0 <= beta <= 1.0:
             raise ValueError(f"beta must be in [0, 1]; got {beta!r}")
@@ -112,7 +116,7 @@ class ExpertActor:
             raise ValueError(f"exec_noise_std must be >= 0; got {exec_noise_std!r}")
         self.experts = experts
         self.exec_noise_std, self.learner, self.beta = float(exec_noise_std), learner, float(beta)
-        self.rng = np.random.default_rng(seed)
+        self.rng = seeding.generator(seed, "execution_noise", *index)
 
     def __call__(self, x: torch.Tensor, runner: "Runner") -> ExpertStep:
         envs = unwrapped_envs(runner.venv)

@@ -21,6 +21,7 @@ import torch
 
 from igrl_edu.policies import GaussianPolicy, ValueFunction, make_policy
 from igrl_edu.runs.folder import write_run
+from igrl_edu.seeding import nested_seed, stream_seed
 
 
 @dataclass
@@ -68,12 +69,17 @@ class TrainResult:
 
 
 def seed_everything(seed: int) -> torch.Generator:
-    """Seed Python, NumPy and torch; return a torch generator for minibatch shuffling."""
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
+    """Seed torch, NumPy and Python from the run's streams; return a torch generator for minibatch shuffling.
+
+    torch's global generator gets the run's ``"torch"`` stream (the networks' initial weights,
+    then the actions sampled while collecting), NumPy's and Python's the ``"numpy"`` stream, the
+    returned generator the ``"minibatches"`` stream (``igrl_edu.seeding``).
+    """
+    random.seed(nested_seed(seed, "numpy"))
+    np.random.seed(nested_seed(seed, "numpy"))
+    torch.manual_seed(stream_seed(seed, "torch"))
     gen = torch.Generator()
-    gen.manual_seed(seed)
+    gen.manual_seed(stream_seed(seed, "minibatches"))
     return gen
 
 

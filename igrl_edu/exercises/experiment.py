@@ -118,10 +118,11 @@ def check_target(comparison: lane_comparison.LaneComparison, target: Target = LA
         _refuse("the clone is not the course's narrow clone (the demonstrations or Algorithm 1's settings were changed).",
                 "The target is about repairing THIS clone with RL: keep preset.demos = lane_task.NARROW_DEMOS and "
                 "preset.imitation = lane_comparison.QUICK.imitation (target_preset does).")
-    if (tuple(preset.eval_spawn_indices), tuple(preset.eval_seeds), preset.eval_max_steps) != (
-            tuple(lane_task.ALL_SPAWNS), (0,), lane_comparison.QUICK.eval_max_steps):
+    if (tuple(preset.eval_spawn_indices), preset.eval_repeats, preset.eval_max_steps) != (
+            tuple(lane_task.ALL_SPAWNS), lane_comparison.QUICK.eval_repeats, lane_comparison.QUICK.eval_max_steps):
         _refuse("the evaluation was changed.",
-                "Every method is scored on the same episodes: all 12 spawn points, eval seed 0, 200 steps.")
+                "Every method is scored on the same episodes: one from each of the 12 spawn points, 200 steps, "
+                "their initial speeds drawn from each seed's evaluation stream.")
     steps = preset.env_steps(target.method)
     if steps > target.max_env_steps:
         _refuse(f"{target.method} takes {steps} learner env steps per seed; the budget is {target.max_env_steps}.",

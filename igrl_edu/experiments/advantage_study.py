@@ -45,6 +45,7 @@ from igrl_edu.algorithms.rollout import RolloutBuffer, collect_rollout
 from igrl_edu.algorithms.env_adapters import make_vector_env, unwrapped_envs
 from igrl_edu.algorithms.runner import PolicyActor, PolicyStep, Runner
 from igrl_edu.algorithms.training import seed_everything
+from igrl_edu.seeding import reset_seeds
 from igrl_edu.envs import CAR_WORLD_ID
 from igrl_edu.experiments.lane_task import LANE_ENV_KWARGS
 from igrl_edu.policies import GaussianPolicy, ValueFunction, make_value
@@ -70,7 +71,7 @@ class AdvantageStudyConfig:
     critic_steps: int = 300  # fit_critic: steps per car (the last `horizon` have no full return and are dropped)
     critic_iters: int = 500  # fit_critic: full-batch Adam steps of the regression
     critic_lr: float = 3e-3  # fit_critic: Adam step size
-    seed: int = 0  # seeds torch (pi's samples), numpy and the envs' resets
+    seed: int = 0  # the study's one seed: pi's samples and the envs' resets come from its streams (igrl_edu.seeding)
 
     def __post_init__(self):
         check_real(self, "gamma", 0.0, 1.0, high_open=True)
@@ -109,7 +110,8 @@ def fit_critic(policy: GaussianPolicy, config: AdvantageStudyConfig = AdvantageS
     in its fit.
     """
     seed_everything(config.seed)
-    roll = collect_rollout(CAR_WORLD_ID, policy, config.critic_steps, seed=config.seed, num_envs=config.critic_envs,
+    roll = collect_rollout(CAR_WORLD_ID, policy, config.critic_steps,
+                           seed=reset_seeds(config.seed, "env_resets", config.critic_envs), num_envs=config.critic_envs,
                            env_kwargs=study_env_kwargs(env_kwargs))
     ret = discounted_returns(roll.rew, config.gamma, roll.done)  # (T, N)
     keep = config.critic_steps - config.horizon
@@ -139,7 +141,7 @@ def visit_states(policy: GaussianPolicy, config: AdvantageStudyConfig = Advantag
     venv = make_vector_env(CAR_WORLD_ID, config.start_envs, study_env_kwargs(env_kwargs))
     try:
         runner = Runner(venv, policy.obs_norm, policy.device)
-        runner.reset(seed=config.seed)
+        runner.reset(seed=reset_seeds(config.seed, "env_resets", config.start_envs))
         actor = PolicyActor(policy)
         snapshots = []
         for _ in range(config.states_per_env):
@@ -249,7 +251,7 @@ def collect(policy: GaussianPolicy, config: AdvantageStudyConfig = AdvantageStud
     obs, last_obs, rew, term, actions, ret = [], [], [], [], [], []
     try:
         runner = Runner(venv, policy.obs_norm, policy.device)
-        runner.reset(seed=config.seed)  # the env wrappers want a reset before the first step
+        runner.reset(seed=reset_seeds(config.seed, "env_resets", n))  # the env wrappers want a reset before the first step
         buffer = RolloutBuffer(L, n, venv.single_observation_space.shape, venv.single_action_space.shape[0],
                                device=policy.device)
         for snap in snapshots:

@@ -31,9 +31,9 @@ from igrl_edu.algorithms.rri import RRIConfig
 from igrl_edu.algorithms.training import tqdm  # a widget in notebooks with ipywidgets, text elsewhere
 from igrl_edu.envs import CAR_WORLD_ID, CAR_WORLD_MAX_STEPS
 from igrl_edu.envs.experts import LaneExpert
-from igrl_edu.experiments.driving import LaneEvaluation, evaluate_lane_policy
+from igrl_edu.experiments.driving import RATES, LaneEvaluation, evaluate_starts, evaluation_starts
 from igrl_edu.experiments.lane_task import ALL_SPAWNS, NARROW_DEMOS, DemoSpec, clone, lane_env_kwargs
-from igrl_edu.experiments.stats import format_ci, intervals_separate, mean_ci
+from igrl_edu.experiments.stats import format_ci, format_rate, intervals_separate, mean_ci, rate_ci
 
 #: The methods that ``compare_methods`` can run, in table order.
 METHODS = ("clone", "ppo", "rri", "rri_frozen")
@@ -44,8 +44,13 @@ METHOD_LABELS = {
     "rri": "RRI",
     "rri_frozen": "RRI, frozen layers",
 }
-#: The metrics of the comparison's table.
-TABLE_METRICS = ("success_rate", "mean_distance", "reward_per_step")
+#: The metrics of the comparison's table: route completion first (the score), then success (completion
+#: >= 0.9 on the road), staying on the road, distance, |offset| over the moving episodes, reward.
+TABLE_METRICS = ("route_completion", "success_rate", "on_road_rate", "mean_distance", "mean_abs_offset",
+                 "reward_per_step")
+#: Column headings of ``format_table``.
+HEADINGS = {"route_completion": "completion", "success_rate": "success", "on_road_rate": "stayed on road",
+            "mean_distance": "distance (m)", "mean_abs_offset": "|offset| (m)", "reward_per_step": "reward/step"}
 
 
 @dataclass(frozen=True)
@@ -64,8 +69,8 @@ class LanePreset:
     rri: RRIConfig  # RRI = PPO from the cloned weights (Sec. 3.2)
     freeze: tuple  # layers kept at their cloned weights in "rri_frozen" (Sec. 6.1)
     train_spawn_points: Optional[tuple] = None  # where RL episodes start; None = all 12
-    eval_spawn_indices: tuple = ALL_SPAWNS  # one evaluation episode per spawn point ...
-    eval_seeds: tuple = (0,)  # ... and per seed (the seed draws the initial speed)
+    eval_spawn_indices: tuple = ALL_SPAWNS  # evaluation episodes start at each of these spawn points ...
+    eval_repeats: int = 1  # ... this many times, each start's initial speed from the seed's evaluation stream
     eval_max_steps: int = CAR_WORLD_MAX_STEPS  # evaluation horizon, steps of 0.1 s
 
     def __post_init__(self):
@@ -150,7 +155,8 @@ class LaneComparison:
         evaluations: method -> one ``LaneEvaluation`` per seed.
         histories: method -> one training history (list of per-epoch dicts) per seed (RL only).
         policies: method -> one final policy per seed.
-        expert: the ``LaneExpert``'s evaluation on the same episodes.
+        expert: the ``LaneExpert``'s evaluation on each seed's episodes (its route completion is 1
+            by construction: its routes are the yardstick).
         wall_time: method -> seconds, all seeds together.
     """
 
@@ -159,40 +165,58 @@ class LaneComparison:
     evaluations: Dict[str, List[LaneEvaluation]]
     histories: Dict[str, list]
     policies: Dict[str, list]
-    expert: LaneEvaluation
+    expert: List[LaneEvaluation]
     wall_time: Dict[str, float] = field(default_factory=dict)
 
     def values(self, method: str, metric: str) -> np.ndarray:
-        """(n_seeds,) one metric of one method, one value per seed."""
-        if method == "expert":
-            return np.asarray([self.expert.metric(metric)])
-        return np.asarray([ev.metric(metric) for ev in self.evaluations[method]])
+        """(n_seeds,) one metric of one method, one value per seed (the expert too: on each seed's starts)."""
+        evaluations = self.expert if method == "expert" else self.evaluations[method]
+        return np.asarray([ev.metric(metric) for ev in evaluations])
 
     def summary(self, method: str, metric: str) -> tuple:
-        """(mean, half-width of the t-based 95% CI) of ``metric`` over seeds."""
-        return mean_ci(self.values(method, metric))
+        """(mean, half-width of the t-based 95% CI) of ``metric`` over seeds (NaN seeds left out:
+        |offset| where no episode moved)."""
+        values = self.values(method, metric)
+        values = values[np.isfinite(values)]
+        return mean_ci(values) if values.size else (float("nan"), float("nan"))
+
+    def interval(self, method: str, metric: str) -> tuple:
+        """(mean, low, high): the 95% interval over seeds, clipped to [0, 1] for a rate (``stats.rate_ci``)."""
+        mean, half = self.summary(method, metric)
+        if metric in RATES:
+            return rate_ci(self.values(method, metric))
+        return mean, mean - half, mean + half
 
     def table(self) -> list:
         """One row per method: ``{"method", "env_steps", metric: (mean, half-width), ...}``."""
-        rows = [{"method": "expert", "env_steps": 0, **{m: (self.expert.metric(m), float("nan")) for m in TABLE_METRICS}}]
-        for method in self.methods:
+        rows = []
+        for method in ("expert", *self.methods):
             rows.append({
                 "method": method,
-                "env_steps": self.preset.env_steps(method),
+                "env_steps": 0 if method == "expert" else self.preset.env_steps(method),
                 **{m: self.summary(method, m) for m in TABLE_METRICS},
             })
         return rows
 
-    def format_table(self, digits: int = 2) -> str:
-        """The table as text: mean ± 95% CI over seeds (the expert is deterministic: no CI)."""
-        head = f"{'method':<22}{'env steps':>10}  {'success rate':<16}{'distance (m)':<18}{'reward/step':<16}"
-        lines = [f"{self.preset.name} preset, {len(self.preset.seeds)} seeds, mean ± 95% CI", head, "-" * len(head)]
+    def format_table(self) -> str:
+        """The table as text: mean and 95% interval over seeds; rates as ``0.42 [0.00, 0.95]`` (the interval
+        clipped to [0, 1]), the others as mean ± half-width; |offset| over the moving episodes only."""
+        widths = {m: 18 if m in RATES else 14 for m in TABLE_METRICS}
+        head = f"{'method':<22}{'env steps':>10}  " + "".join(f"{HEADINGS[m]:<{widths[m]}}" for m in TABLE_METRICS)
+        lines = [f"{self.preset.name} preset, {len(self.preset.seeds)} seeds, mean and 95% interval over seeds "
+                 f"(route completion: of the expert's route from the same start)", head, "-" * len(head)]
         for row in self.table():
-            cells = [format_ci(*row[m], digits=1 if m == "mean_distance" else digits) for m in TABLE_METRICS]
-            lines.append(f"{METHOD_LABELS[row['method']]:<22}{row['env_steps']:>10}  {cells[0]:<16}{cells[1]:<18}{cells[2]:<16}")
+            method, cells = row["method"], []
+            for m in TABLE_METRICS:
+                if m in RATES:
+                    cells.append(format_rate(*self.interval(method, m)))
+                else:
+                    cells.append(format_ci(*row[m], digits=1 if m == "mean_distance" else 2))
+            lines.append(f"{METHOD_LABELS[method]:<22}{row['env_steps']:>10}  "
+                         + "".join(f"{c:<{widths[m]}}" for c, m in zip(cells, TABLE_METRICS)))
         return "\n".join(lines)
 
-    def best(self, metric: str) -> str:
+    def best(self, metric: str = "route_completion") -> str:
         """The method with the highest mean ``metric``."""
         return max(self.methods, key=lambda m: self.summary(m, metric)[0])
 
@@ -226,7 +250,8 @@ def compare_methods(
 
     Per seed ``s``: collect ``preset.demos`` (seed s), clone them (Algorithm 1, seed s), run
     PPO from scratch and RRI from the clone on the lane task (seed s), and evaluate every
-    final policy on the same episodes (``evaluate_lane_policy``). A progress bar counts the
+    final policy, and the expert, on seed s's evaluation starts (``driving.evaluation_starts``:
+    the same for every method of a seed, others for another seed). A progress bar counts the
     runs unless ``quiet``.
     """
     methods = tuple(methods)
@@ -234,17 +259,18 @@ def compare_methods(
     if unknown or not methods:
         raise ValueError(f"methods must be a non-empty subset of {METHODS}; got {methods}")
     needs_clone = any(m in ("clone", "rri", "rri_frozen") for m in methods)
-    evaluate = lambda c: evaluate_lane_policy(  # noqa: E731
-        c, preset.eval_spawn_indices, preset.eval_seeds, preset.eval_max_steps)
     evaluations = {m: [] for m in methods}
     histories = {m: [] for m in methods if m != "clone"}
     policies = {m: [] for m in methods}
     wall = {m: 0.0 for m in methods}
     env_kwargs = preset.train_env_kwargs
-    expert = evaluate(LaneExpert())
+    expert = []
 
     bar = tqdm(total=len(preset.seeds) * len(methods), desc="Comparing", disable=quiet, dynamic_ncols=True)
     for seed in preset.seeds:
+        starts = evaluation_starts(seed, preset.eval_spawn_indices, preset.eval_repeats)
+        evaluate = lambda c: evaluate_starts(c, *starts, preset.eval_max_steps)  # noqa: E731
+        expert.append(evaluate(LaneExpert()))
         pi_il, clone_time = None, 0.0
         if needs_clone:
             start = time.perf_counter()

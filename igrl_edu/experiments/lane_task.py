@@ -103,13 +103,16 @@ def expert_demonstrations(
     """(s, a) pairs of the scripted ``LaneExpert`` on the lane task.
 
     Episode ``i`` starts at ``spawn_points[i % len(spawn_points)]`` (so every listed spawn point
-    is used in turn) and is seeded with ``seed + i`` (the initial speed; the execution noise).
-    The episodes run side by side, one car each.
+    is used in turn) with the reset seed ``seeding.reset_seeds(seed, "demonstrations", n)[i]``
+    (its initial speed); the execution noise comes from the seed's ``"execution_noise"`` stream.
+    No two seeds share an episode, and the first k episodes of a seed are the same for any
+    ``n_episodes`` >= k (the data sets of one seed are nested). The episodes run side by side,
+    one car each.
 
     Args:
         n_episodes: number of expert episodes; each gives ``steps_per_episode`` pairs.
         spawn_points: where the episodes start (indices 0..11 of the map's spawn points).
-        seed: base seed.
+        seed: the run's seed (its streams, ``igrl_edu.seeding``).
         exec_noise_std: std of Gaussian noise added to the EXECUTED action only (DART-style);
             the label stays the expert's clean action. 0 = plain demonstrations.
         steps_per_episode: pairs per episode (an episode that leaves the road restarts at
@@ -133,7 +136,7 @@ def expert_demonstrations(
     try:
         demos = imitation.collect_demonstrations(
             venv, lane_experts(n_episodes, expert), n_episodes * steps_per_episode,
-            seed=[seed + i for i in range(n_episodes)], exec_noise_std=exec_noise_std, num_envs=n_episodes,
+            seed=seed, exec_noise_std=exec_noise_std, num_envs=n_episodes,
         )
     finally:
         venv.close()

@@ -28,6 +28,7 @@ from igrl_edu.experiments.experiment import SAMPLE_SECONDS, seeded
 from igrl_edu.experiments.paper_fake_carla import curves_of, summarise_runs
 from igrl_edu.experiments.reporting import band, epochs_to_threshold_cell, nan_for_none, pair, pyplot, save_figure
 from igrl_edu.experiments.stats import first_epoch_reaching, format_ci
+from igrl_edu.seeding import stream_seed
 
 NAME = "real-carla"
 METHODS = ("ppo",)
@@ -74,7 +75,8 @@ def run_method(method: str, seed: int, preset: CarWorldPreset, device: str = "cp
     config = seeded(preset.ppo, seed, device)
     result = ppo.train(CAR_WORLD_ID, config, quiet=quiet, desc="PPO car world")
     train_time = time.perf_counter() - start
-    det = evaluate_policy(CAR_WORLD_ID, result.policy, episodes=preset.eval_episodes, deterministic=True, seed=10_000 + seed)
+    det = evaluate_policy(CAR_WORLD_ID, result.policy, episodes=preset.eval_episodes, deterministic=True,
+                          seed=stream_seed(seed, "evaluation"))  # the seed's own evaluation episodes
     out = {
         "method": "ppo",
         "seed": seed,

@@ -44,6 +44,7 @@ from igrl_edu.experiments.reporting import (
     vec_stat,
 )
 from igrl_edu.experiments.stats import first_epoch_reaching, format_ci, intervals_separate, mean_ci
+from igrl_edu.seeding import stream_seed
 
 NAME = "fake-carla"
 METHODS = ("bc", "ppo", "ibrl", "rri")
@@ -129,7 +130,8 @@ def ppo_config(preset: FakeCarlaPreset, seed: int, device: str) -> PPOConfig:
 def clone_expert(preset: FakeCarlaPreset, seed: int, device: str = "cpu", quiet: bool = True):
     """Algorithm 1 on demonstrations of the Gaussian expert; returns the TrainResult."""
     env = gym.make(FAKE_CARLA_ID, **env_kwargs(preset))
-    demos = imitation.collect_demonstrations(env, GaussianExpert(seed=seed), preset.demo_steps, seed=seed)
+    expert = GaussianExpert(seed=stream_seed(seed, "expert_noise"))  # its samples: a stream of the seed's own
+    demos = imitation.collect_demonstrations(env, expert, preset.demo_steps, seed=seed)
     env.close()
     return imitation.train(demos, seeded(preset.imitation, seed, device), quiet=quiet, desc="cloning")
 
@@ -155,8 +157,10 @@ def run_method(method: str, seed: int, preset: FakeCarlaPreset, device: str = "c
     if result is not None:
         policy = result.policy
     eval_kwargs = dict(kwargs, max_episode_steps=preset.eval_steps)
-    stochastic = evaluate_policy(FAKE_CARLA_ID, policy, episodes=1, deterministic=False, seed=10_000 + seed, env_kwargs=eval_kwargs)
-    deterministic = evaluate_policy(FAKE_CARLA_ID, policy, episodes=1, deterministic=True, seed=10_000 + seed, env_kwargs=eval_kwargs)
+    # the same evaluation episode for every method of a seed (paired), another one for every seed
+    start = stream_seed(seed, "evaluation")
+    stochastic = evaluate_policy(FAKE_CARLA_ID, policy, episodes=1, deterministic=False, seed=start, env_kwargs=eval_kwargs)
+    deterministic = evaluate_policy(FAKE_CARLA_ID, policy, episodes=1, deterministic=True, seed=start, env_kwargs=eval_kwargs)
     out = {
         "method": method,
         "seed": seed,

@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 
-from igrl_edu.experiments.stats import censored_median, format_ci, intervals_separate, mean_ci
+from igrl_edu.experiments.stats import censored_median, format_ci, format_rate, intervals_separate, mean_ci, rate_ci
 
 
 # ---------------------------------------------------------------------------------------------
@@ -31,6 +31,13 @@ def stat(values) -> dict:
     """Per-seed values as ``{"mean", "ci95" (the 95% half-width), "per_seed"}``."""
     m, h = mean_ci(values)
     return {"mean": num(m), "ci95": num(h), "per_seed": [num(v) for v in values]}
+
+
+def rate_stat(values) -> dict:
+    """A rate's per-seed values (shares of episodes, route completions) as ``stat`` does it, plus
+    ``low`` and ``high``: the 95% interval clipped to [0, 1] (``stats.rate_ci``), which is what is printed."""
+    _, low, high = rate_ci(values)
+    return {**stat(values), "low": num(low), "high": num(high)}
 
 
 def vec_stat(rows) -> dict:
@@ -54,14 +61,23 @@ def nan_for_none(values) -> list:
     return [float("nan") if v is None else v for v in values]
 
 
+def text(stat: dict, digits: int = 3) -> str:
+    """A ``stat`` dict as printed: a rate (``rate_stat``) as ``0.42 [0.00, 0.95]``, anything else as mean ± half-width."""
+    if stat.get("mean") is None:
+        return "n/a"
+    if "low" in stat:
+        return format_rate(stat["mean"], stat["low"], stat["high"], digits)
+    return format_ci(*pair(stat), digits)
+
+
 def compare(name_a: str, a: dict, name_b: str, b: dict, what: str, seeds: int, digits: int = 3) -> str:
     """One sentence comparing two ``stat`` dicts: which is higher when the 95% intervals do not overlap, else a tie."""
     pa, pb = pair(a), pair(b)
     if intervals_separate(pa, pb):
-        (hi, phi), (lo, plo) = ((name_a, pa), (name_b, pb)) if pa[0] > pb[0] else ((name_b, pb), (name_a, pa))
-        return (f"{hi} has the higher {what}: {format_ci(*phi, digits)} against {format_ci(*plo, digits)} for {lo} "
+        (hi, shi), (lo, slo) = ((name_a, a), (name_b, b)) if pa[0] > pb[0] else ((name_b, b), (name_a, a))
+        return (f"{hi} has the higher {what}: {text(shi, digits)} against {text(slo, digits)} for {lo} "
                 "(the 95% intervals do not overlap).")
-    return (f"the {what} of {name_a} ({format_ci(*pa, digits)}) and {name_b} ({format_ci(*pb, digits)}) cannot be "
+    return (f"the {what} of {name_a} ({text(a, digits)}) and {name_b} ({text(b, digits)}) cannot be "
             f"told apart with {seeds} seeds (the 95% intervals overlap).")
 
 

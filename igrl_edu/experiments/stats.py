@@ -67,6 +67,33 @@ def first_epoch_reaching(curve: Sequence[float], threshold: float, window: int =
     return int(hits[0]) if hits.size else None
 
 
+def rate_ci(values, axis: int = 0) -> tuple:
+    """(mean, low, high): the 95% Student-t interval of a mean rate over seeds, clipped to [0, 1].
+
+    A rate (a share of episodes, a route completion) cannot leave [0, 1]; a t interval around the
+    mean of a few seeds' rates can ("0.42 ± 1.10"). The interval is the t interval over seeds
+    (each seed's rate one observation: the episodes of one seed share its policy, so they are not
+    independent trials), with its ends clipped to [0, 1].
+
+    >>> rate_ci([0.0, 1.0, 0.25])
+    (0.41666..., 0.0, 1.0)
+    """
+    mean, half = mean_ci(values, axis)
+    low, high = np.clip(mean - half, 0.0, 1.0), np.clip(mean + half, 0.0, 1.0)
+    if np.ndim(mean) == 0:
+        return float(mean), float(low), float(high)
+    return mean, low, high
+
+
+def format_rate(mean: float, low: float, high: float, digits: int = 2) -> str:
+    """A rate and its clipped interval: ``0.42 [0.00, 1.00]`` (no interval: the mean alone)."""
+    if mean is None or not np.isfinite(mean):
+        return "n/a"
+    if low is None or high is None or not (np.isfinite(low) and np.isfinite(high)):
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
 def intervals_separate(a: tuple, b: tuple) -> bool:
     """True when two (mean, half-width) 95% intervals do not overlap."""
     (ma, ha), (mb, hb) = a, b

@@ -80,18 +80,25 @@ def test_preset_values_read_back_from_json_are_equal():
         assert json.loads(json.dumps(values)) == values
 
 
-def test_evaluation_counts_a_standstill_as_success_but_not_completion():
+def test_a_standstill_stays_on_the_road_but_neither_completes_nor_succeeds():
     preset = dataclasses.replace(TINY, eval_max_steps=60)
     env = camera_env()
     stop = make_policy(env.observation_space, env.action_space, arch="small_cnn")
     with torch.no_grad():
         stop.mu_head.bias.copy_(torch.tensor([0.0, 1.0, 0.0]))  # full brake
         stop.mu_head.weight.zero_()
-    metrics = runs.evaluate(stop, preset)
-    assert metrics["success_rate"] == 1.0 and metrics["completion_rate"] == 0.0
-    assert metrics["mean_distance"] < 2.0
-    expert = runs.evaluate(LaneExpert(), preset)
-    assert expert["success_rate"] == expert["completion_rate"] == 1.0
+    metrics = runs.evaluate(stop, preset, seed=0)
+    assert metrics["on_road_rate"] == 1.0 and metrics["success_rate"] == 0.0
+    assert metrics["route_completion"] < 0.05 and metrics["mean_distance"] < 2.0
+    assert metrics["mean_abs_offset"] != metrics["mean_abs_offset"]  # NaN: no car moved, no offset to rank by
+    expert = runs.evaluate(LaneExpert(), preset, seed=0)
+    assert expert["success_rate"] == expert["route_completion"] == expert["on_road_rate"] == 1.0
+
+
+def test_every_method_of_a_seed_is_scored_on_its_starts_and_seeds_differ():
+    a, b = runs.starts(TINY, 0), runs.starts(TINY, 0)
+    assert a == b and a[0] == list(TINY.eval_spawn_indices)
+    assert not set(runs.starts(TINY, 1)[1]) & set(a[1])
 
 
 def off_road_policy():
@@ -106,20 +113,23 @@ def off_road_policy():
 def test_failure_frames_show_the_view_as_the_car_leaves_the_road():
     preset = dataclasses.replace(TINY, eval_max_steps=100, failure_frames=3)
     policy = off_road_policy()
-    final = runs.evaluate(policy, preset)
-    assert final["success_rate"] == 0.0
-    failure = runs.failure_frames(policy, preset, final)
+    final = runs.evaluate(policy, preset, seed=0, views=True)
+    assert final["success_rate"] == 0.0 and final["on_road_rate"] == 0.0
+    failure = runs.failure_frames(final, preset, seed=0)
     assert failure["spawn_index"] == preset.eval_spawn_indices[0] and len(failure["frames"]) == 3
+    assert failure["eval_seed"] == runs.starts(preset, 0)[1][0]
     assert np.asarray(failure["frames"][0]).shape == (12, 24, 3)
+    assert failure["first_step"] == failure["steps"] - 3
     offsets = np.abs(failure["offsets"])
-    assert offsets[-1] > 3.5 and np.all(np.diff(offsets) > 0)  # drifting out, the last step off the road
+    # each frame with the offset of the state it shows: drifting out, still on the road before the last step
+    assert np.all(np.diff(offsets) > 0) and offsets[-1] <= 3.5
 
 
 def test_the_evaluation_hook_does_not_change_training():
     preset = TINY
     config = runs.ppo_config(preset, seed=0, device="cpu")
     plain = ppo.train(runs.training_env(preset, preset.ppo.num_envs), config, quiet=True)
-    hook = runs.EvaluateEvery(preset, config.epochs)
+    hook = runs.EvaluateEvery(preset, config.epochs, seed=0)
     hooked = ppo.train(runs.training_env(preset, preset.ppo.num_envs), config, quiet=True, update_fn=hook)
     for a, b in zip(plain.history, hooked.history):
         assert a["reward_per_step"] == b["reward_per_step"] and a["policy_loss"] == b["policy_loss"]
@@ -136,8 +146,8 @@ def test_every_method_runs_and_counts_what_it_used(tiny_runs):
     for method, run in tiny_runs.items():
         json.dumps(run)  # JSON-ready
         assert run["method"] == method and set(METRICS) <= set(run)
-        assert 0.0 <= run["completion_rate"] <= run["success_rate"] <= 1.0
-        assert len(run["success"]) == len(TINY.eval_spawn_indices) * len(TINY.eval_seeds)
+        assert 0.0 <= run["success_rate"] <= run["on_road_rate"] <= 1.0 and 0.0 <= run["route_completion"] <= 1.0
+        assert len(run["success"]) == len(run["completion"]) == len(TINY.eval_spawn_indices) * TINY.eval_repeats
         assert np.asarray(run["path"]).shape[1] == 2
     assert tiny_runs["bc"]["expert_labels"] == TINY.demos.pairs and tiny_runs["bc"]["env_steps"] == 0
     assert [p["expert_labels"] for p in tiny_runs["bc"]["curve"]] == [s.pairs for s in TINY.bc_sizes]
@@ -192,8 +202,9 @@ def fake_run(method, seed, completion, distance, steps=None):
     for point in curve:
         point["mean_distance"] = distance
     return {"method": method, "seed": seed, "expert_labels": 200, "env_steps": 600, "success_rate": completion,
-            "completion_rate": completion, "mean_distance": distance, "reward_per_step": 0.5, "mean_abs_offset": 0.3,
-            "success": [1, 0], "completed": [1, 0], "distance": [distance, distance], "curve": curve,
+            "route_completion": completion, "on_road_rate": 1.0, "mean_distance": distance, "reward_per_step": 0.5,
+            "mean_abs_offset": 0.3, "success": [1, 0], "completion": [1.0, 0.4], "on_road": [1, 1],
+            "distance": [distance, distance], "curve": curve,
             "steps_to_threshold": steps, "labels_to_threshold": None, "path": [[0.0, 0.0], [1.0, 1.0]],
             "failure": None, "policy_std": [0.1, 0.1, 0.1], "wall_time": 1.0, "bonus_lambda": lam}
 
@@ -203,28 +214,38 @@ def fake_summary(dagger_completion):
     for seed, jitter in enumerate((-0.02, 0.0, 0.02)):
         runs.append(fake_run("bc", seed, 0.2 + jitter, 50.0 + 10 * jitter))
         runs.append(fake_run("dagger", seed, dagger_completion + jitter, 150.0 + 10 * jitter))
-    expert = {"success_rate": 1.0, "completion_rate": 1.0, "mean_distance": 160.0, "reward_per_step": 0.99,
+    expert = {"success_rate": 1.0, "route_completion": 1.0, "on_road_rate": 1.0, "mean_distance": 160.0, "reward_per_step": 0.99,
               "mean_abs_offset": 0.1, "path": [[0.0, 0.0]], "frames": [], "frame_steps": []}
     return from_pixels.summarise(runs, from_pixels.preset_values(TINY), 3, {"device": "cpu"}, expert)
 
 
 def test_comparisons_are_computed_from_the_data():
     better = " ".join(report.findings(fake_summary(0.9)))
-    assert "DAgger has the higher completion rate" in better
+    assert "DAgger has the higher route completion" in better
     worse = " ".join(report.findings(fake_summary(0.05)))
-    assert "π_IL has the higher completion rate" in worse
+    assert "π_IL has the higher route completion" in worse
     tied = " ".join(report.findings(fake_summary(0.2)))
     assert "cannot be told apart with 3 seeds" in tied
-    assert "Aim: DAgger ≥ 95% within 3 rounds from the small clone — after 1 rounds, success 0.90 ± 0.05: not met" in better
+    assert ("Aim: DAgger ≥ 0.95 within 3 rounds from the small clone — after 1 rounds, route completion 0.90 "
+            "[0.85, 0.95]: not met") in better
+
+
+def test_rates_are_printed_with_intervals_clipped_to_0_and_1():
+    s = fake_summary(0.9)
+    # a t interval of 0.42 ± 1.10 would leave [0, 1]
+    s["methods"]["bc"]["success_rate"] = report.metric_stat("success_rate", [0.0, 1.0, 0.25])
+    cell = report._ci(s["methods"]["bc"]["success_rate"])
+    assert cell == "0.42 [0.00, 1.00]" and "±" not in cell
 
 
 def test_summary_keys_per_method():
     s = fake_summary(0.9)
     for method in ("bc", "dagger"):
         e = s["methods"][method]
-        for key in ("success_rate", "mean_distance", "reward_per_step"):
+        for key in ("route_completion", "success_rate", "mean_distance", "reward_per_step"):
             assert len(e[key]["per_seed"]) == 3 and e[key]["ci95"] is not None
-        assert len(e["curves"]["completion_rate"]) == 3
+        assert 0.0 <= e["route_completion"]["low"] <= e["route_completion"]["high"] <= 1.0
+        assert len(e["curves"]["route_completion"]) == 3
 
 
 def test_summary_figures_and_section_of_tiny_runs(tiny_runs, tmp_path):

@@ -65,7 +65,7 @@ def test_drive_returns_a_consistent_trajectory():
     assert traj.xy.shape == (51, 2) and traj.actions.shape == (50, 3)
     for arr in (traj.offsets, traj.rewards, traj.on_road, traj.distance, traj.speeds):
         assert arr.shape == (50,)
-    assert traj.success and not traj.left_road and traj.on_road.all()
+    assert traj.stayed_on_road and not traj.left_road and traj.on_road.all()
     assert traj.final_distance == traj.distance[-1] > 0
     assert traj.reward_per_step == pytest.approx(traj.rewards.sum() / 50)
     assert len(traj.frames) == 51 and traj.frames[0].shape == (300, 300, 3)
@@ -78,7 +78,7 @@ def test_drive_returns_a_consistent_trajectory():
 def test_drive_stops_when_the_car_leaves_the_road():
     full_right = lambda obs, env: np.array([1.0, 0.0, 0.6], dtype=np.float32)  # noqa: E731
     traj = driving.drive(None, full_right, spawn_index=0, seed=0)
-    assert traj.left_road and not traj.success and traj.steps < CAR_WORLD_MAX_STEPS
+    assert traj.left_road and not traj.stayed_on_road and traj.steps < CAR_WORLD_MAX_STEPS
     assert not traj.on_road[-1] and traj.on_road[:-1].all()
     assert abs(traj.offsets[-1]) > 3.5
     # return / horizon: the steps after leaving the road count as 0
@@ -87,7 +87,8 @@ def test_drive_stops_when_the_car_leaves_the_road():
 
 def test_expert_succeeds_from_every_spawn_point():
     scores = driving.evaluate_lane_policy(LaneExpert(), lane_task.ALL_SPAWNS, seeds=(0,))
-    assert scores.success_rate == 1.0
+    assert scores.success_rate == 1.0 and scores.on_road_rate == 1.0
+    assert scores.route_completion == 1.0 and np.array_equal(scores.route, scores.distance)  # its own route
     assert scores.steps.tolist() == [CAR_WORLD_MAX_STEPS] * len(lane_task.ALL_SPAWNS)
     assert scores.mean_distance > 0.9 * 8.0 * 20.0  # ~ target speed for 20 s
     assert scores.reward_per_step > 0.95
@@ -98,6 +99,8 @@ def test_evaluation_metrics_match_the_episodes(narrow_clone):
     scores = driving.evaluate_lane_policy(narrow_clone, spawn_indices=(0, 6), seeds=(0, 1), max_steps=60)
     assert scores.spawn_indices.tolist() == [0, 6, 0, 6] and scores.seeds.tolist() == [0, 0, 1, 1]
     assert scores.success_rate == pytest.approx(scores.success.mean())
+    assert scores.route_completion == pytest.approx(np.minimum(1, scores.distance / scores.route).mean())
+    assert np.array_equal(scores.success, scores.on_road & (scores.completion >= driving.SUCCESS_COMPLETION))
     assert scores.mean_distance == pytest.approx(scores.distance.mean())
     assert scores.reward_per_step == pytest.approx(scores.returns.mean() / 60)
     sub = scores.subset([6])
@@ -145,7 +148,7 @@ def test_tiny_comparison_end_to_end():
     assert [r["env_steps"] for r in rows] == [0, 0, 600, 600, 600]
     for row in rows:
         assert set(row) == {"method", "env_steps", *lane_comparison.TABLE_METRICS}
-        assert 0.0 <= row["success_rate"][0] <= 1.0
+        assert 0.0 <= row["success_rate"][0] <= 1.0 and 0.0 <= row["route_completion"][0] <= 1.0
     text = result.format_table()
     assert "RRI, frozen layers" in text and "±" in text
     assert result.best("reward_per_step") in lane_comparison.METHODS
@@ -187,3 +190,61 @@ def test_frames_keep_the_task_they_were_asked_for():
     # empty env kwargs mean CarWorld's defaults (eq. 8, state observation), not the lane task
     traj = driving.drive({}, lambda obs, env: np.array([0.0, 0.0, 0.25], dtype=np.float32), max_steps=5, record_frames=True)
     assert traj.rewards == pytest.approx(np.ones(5))  # r(a*) = 1 under eq. (8); the lane reward would differ
+
+
+# --------------------------------------------------------------------------- route completion
+PARK = lambda obs, env: np.array([0.0, 1.0, 0.0], dtype=np.float32)  # noqa: E731  full brake, no throttle
+
+
+def test_a_parked_car_completes_about_nothing_and_does_not_succeed():
+    scores = driving.evaluate_lane_policy(PARK, lane_task.ALL_SPAWNS, seeds=(0,))
+    assert scores.on_road_rate == 1.0  # it never leaves the road: the old "success"
+    assert scores.route_completion < 0.02 and scores.completion.max() < 0.05
+    assert scores.success_rate == 0.0
+    assert np.isnan(scores.mean_abs_offset)  # no moving episode: no offset to rank it by
+
+
+def test_a_car_that_drives_the_experts_route_completes_it():
+    starts = driving.evaluation_starts(7, (0, 3, 6, 9))
+    expert = driving.evaluate_starts(LaneExpert(), *starts)
+    assert expert.route_completion == 1.0 and expert.success_rate == 1.0
+    assert expert.completion.tolist() == [1.0] * 4
+    # a faster driver gets further than the expert's route: completion is capped at 1
+    fast = driving.evaluate_starts(LaneExpert(target_speed=9.0), *starts)
+    assert (fast.distance > fast.route).all() and fast.route_completion == 1.0 and fast.success_rate == 1.0
+
+
+def test_completion_is_measured_against_the_expert_from_the_same_start():
+    spawns, seeds = driving.evaluation_starts(3, (0, 6))
+    scores = driving.evaluate_starts(PARK, spawns, seeds, max_steps=40)
+    assert np.array_equal(scores.route, driving.expert_routes(spawns, seeds, 40))
+    again = driving.expert_routes(spawns, [seeds[1], seeds[0]], 40)  # another reset seed: another initial speed
+    assert not np.array_equal(again, scores.route)
+
+
+def test_a_slow_car_on_the_road_stays_on_the_road_without_succeeding():
+    crawl = lambda obs, env: np.array([0.0, 0.0, 0.05], dtype=np.float32)  # noqa: E731
+    scores = driving.evaluate_lane_policy(crawl, (0,), seeds=(0,), max_steps=60)
+    assert scores.on_road_rate == 1.0 and 0 < scores.route_completion < driving.SUCCESS_COMPLETION
+    assert scores.success_rate == 0.0
+
+
+def test_the_offset_is_averaged_over_moving_episodes_only():
+    scores = driving.evaluate_lane_policy(LaneExpert(), (0, 6), seeds=(0,), max_steps=40)
+    parked = driving.evaluate_lane_policy(PARK, (0, 6), seeds=(0,), max_steps=40)
+    assert np.isfinite(scores.mean_abs_offset) and np.isnan(parked.mean_abs_offset)
+    both = driving.LaneEvaluation._summarise(
+        np.r_[scores.spawn_indices, parked.spawn_indices], np.r_[scores.seeds, parked.seeds],
+        np.r_[scores.on_road, parked.on_road], np.r_[scores.distance, parked.distance],
+        np.r_[scores.route, parked.route], np.r_[scores.returns, parked.returns], np.r_[scores.steps, parked.steps],
+        np.r_[scores.abs_offset, parked.abs_offset], 40)
+    assert both.mean_abs_offset == pytest.approx(scores.mean_abs_offset)  # the parked cars' ~0 is not averaged in
+
+
+def test_evaluation_starts_are_paired_within_a_seed_and_differ_across_seeds():
+    a, b = driving.evaluation_starts(0), driving.evaluation_starts(0)
+    assert a == b and a[0] == list(lane_task.ALL_SPAWNS) and len(set(a[1])) == len(a[1])
+    seen = [set(driving.evaluation_starts(s)[1]) for s in range(10)]
+    assert all(not seen[i] & seen[j] for i in range(10) for j in range(i + 1, 10))
+    spawns, seeds = driving.evaluation_starts(0, (0, 1), repeats=2)
+    assert spawns == [0, 1, 0, 1] and len(set(seeds)) == 4

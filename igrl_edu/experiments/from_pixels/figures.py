@@ -1,7 +1,7 @@
 """The figures of the from-pixels comparison, drawn from its summary.json.
 
-``learning_curves.png`` (success, completion and distance along env steps), ``expert_labels.png``
-(completion against the expert labels and against the env steps each method used),
+``learning_curves.png`` (route completion, success and distance along env steps), ``expert_labels.png``
+(route completion against the expert labels and against the env steps each method used),
 ``paths.png`` (the paths driven from one spawn point) and ``camera.png`` (what the policy sees:
 the expert's frames, and the last frames before a car left the road).
 """
@@ -39,7 +39,7 @@ def _learning_curves(plt, summary: dict):
     m, expert, st = summary["methods"], summary["expert"], summary["settings"]
     order = list(m)
     fig, axes = plt.subplots(1, 3, figsize=(16, 5.2))
-    for ax, key, top in ((axes[0], "success_rate", 1.0), (axes[1], "completion_rate", 1.0),
+    for ax, key, top in ((axes[0], "route_completion", 1.0), (axes[1], "success_rate", 1.0),
                          (axes[2], "mean_distance", np.inf)):
         for method, e in m.items():
             if method in ("bc", "dagger"):
@@ -53,10 +53,10 @@ def _learning_curves(plt, summary: dict):
                  x=_x(e, "env_steps"), marker="o", alpha=BAND_ALPHA)
         ax.axhline(expert.get(key, 1.0), color="k", ls=":", lw=1, label="scripted expert")
         ax.set_xlabel("env steps of the learner")
-    axes[0].set(ylabel="success rate (on the road for 20 s)", ylim=(-0.02, 1.02),
-                title=f"Success from all {len(st['eval_spawn_indices'])} spawn points")
-    axes[1].set(ylabel=f"completion rate (success, ≥ {st['min_progress']:g} of the expert's distance)",
-                ylim=(-0.02, 1.02), title="Completion: success that also drives")
+    axes[0].set(ylabel="route completion (share of the expert's route)", ylim=(-0.02, 1.02),
+                title=f"Route completion from all {len(st['eval_spawn_indices'])} spawn points")
+    axes[1].set(ylabel=f"success rate (completion ≥ {st['success_completion']:g} on the road)",
+                ylim=(-0.02, 1.02), title="Success: most of the route, on the road")
     axes[2].set(ylabel="distance before leaving the road (m)", title="Distance driven")
     handles, labels = axes[0].get_legend_handles_labels()  # one legend below the panels: it covers no data
     fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=4, frameon=False)
@@ -66,9 +66,9 @@ def _learning_curves(plt, summary: dict):
 
 
 def _expert_labels(plt, summary: dict):
-    """Completion against the expert data each method used, and against the env steps it drove."""
+    """Route completion against the expert data each method used, and against the env steps it drove."""
     m, st = summary["methods"], summary["settings"]
-    order, key = list(m), "completion_rate"
+    order, key = list(m), "route_completion"
     fig, axes = plt.subplots(1, 2, figsize=(12, 5.6))
     ax = axes[0]
     for method in ("bc", "dagger"):
@@ -84,7 +84,7 @@ def _expert_labels(plt, summary: dict):
                     color=color(method, order), capsize=3,
                     label=f"{e['label']} after {int(e['env_steps']['mean']):,} env steps")
     ax.axhline(st["threshold"], color="k", ls=":", lw=1, label=f"threshold {st['threshold']:g}")
-    ax.set(xlabel="expert labels used (frames with the expert's action)", ylabel="completion rate", ylim=(-0.02, 1.02),
+    ax.set(xlabel="expert labels used (frames with the expert's action)", ylabel="route completion", ylim=(-0.02, 1.02),
            title="What expert data buys")
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)  # below: no data covered
     ax = axes[1]
@@ -93,10 +93,10 @@ def _expert_labels(plt, summary: dict):
             band(ax, e["curves"][key], color(method, order), e["label"], lo=0.0, hi=1.0,
                  x=_x(e, "env_steps"), marker="o" if method == "dagger" else None, alpha=BAND_ALPHA)
     ax.axhline(st["threshold"], color="k", ls=":", lw=1)
-    ax.set(xlabel="env steps of the learner", ylabel="completion rate", ylim=(-0.02, 1.02),
+    ax.set(xlabel="env steps of the learner", ylabel="route completion", ylim=(-0.02, 1.02),
            title=f"What env steps buy (all but PPO from the same {st['demos']['n_episodes'] * 200}-frame clone)")
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
-    fig.suptitle(f"From pixels ({st['name']} preset): completion rate, mean and 95% CI over {summary['seeds']} seeds",
+    fig.suptitle(f"From pixels ({st['name']} preset): route completion, mean and 95% CI over {summary['seeds']} seeds",
                  fontsize=10)
     fig.tight_layout()
     return fig
@@ -139,12 +139,12 @@ def _camera(plt, summary: dict):
         axes[0, j].imshow(np.asarray(frame, dtype=np.uint8))
         axes[0, j].set_title(f"expert, step {step}", fontsize=7)
     for i, (method, f) in enumerate(failing, start=1):
-        first = f["steps"] - len(f["frames"])
         for j, (frame, offset) in enumerate(zip(f["frames"], f["offsets"])):
             axes[i, j].imshow(np.asarray(frame, dtype=np.uint8))
             axes[i, j].set_title(f"{m[method]['label'][:24]}, seed {f['seed']}, spawn point {f['spawn_index']}\n"
-                                 f"step {first + j}, offset {offset:+.1f} m", fontsize=6)
-    fig.suptitle("What the policy sees: the newest camera frame (top: the expert; below: the last frames "
-                 "before leaving the road, from the spawn point where each method first failed)", fontsize=8)
+                                 f"step {f['first_step'] + j}: offset {offset:+.1f} m", fontsize=6)
+    fig.suptitle("What the policy sees: the newest camera frame before it acts at step t, and the car's offset "
+                 "then (top: the expert; below: the last frames before leaving the road, recorded in the final "
+                 "evaluation, from the first episode in which each method left it)", fontsize=8)
     fig.tight_layout()
     return fig

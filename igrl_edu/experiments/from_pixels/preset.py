@@ -21,12 +21,13 @@ from igrl_edu.algorithms.rri import RRIConfig
 from igrl_edu.envs import CAR_WORLD_MAX_STEPS
 from igrl_edu.envs.wrappers import CameraFrames
 from igrl_edu.experiments.experiment import SAMPLE_SECONDS
+from igrl_edu.experiments.driving import SUCCESS_COMPLETION
 from igrl_edu.experiments.lane_task import ALL_SPAWNS, DemoSpec
 
 #: The methods of every preset, in table order (the lambda sweep's ``ibrl_<lam>`` follow: ``methods``).
 BASE_METHODS = ("bc", "dagger", "ppo", "rri", "rri_frozen", "ibrl")
-#: The metrics of every evaluation: ``driving.LaneEvaluation``'s four and ``completion_rate``.
-METRICS = ("success_rate", "completion_rate", "mean_distance", "reward_per_step", "mean_abs_offset")
+#: The metrics of every evaluation (``driving.LaneEvaluation``'s), route completion first: the score.
+METRICS = ("route_completion", "success_rate", "on_road_rate", "mean_distance", "reward_per_step", "mean_abs_offset")
 #: Rough CPU seconds per env step of collection or evaluation (camera frames, the CNN's forward).
 STEP_SECONDS = 4e-4
 
@@ -91,13 +92,11 @@ class PixelPreset:
     lambda_sweep: tuple = (5e-4, 5e-6)  # further lambdas, decades below 0.05: with the clone's fitted
     # sigma (0.001 on the brake, fit_std's floor) the bonus at 0.05 is ~10^4 times the lane reward
     # -- evaluation
-    eval_spawn_indices: tuple = ALL_SPAWNS  # one evaluation episode per spawn point ...
-    eval_seeds: tuple = (100,)  # ... and per seed (the seed draws the initial speed)
+    eval_spawn_indices: tuple = ALL_SPAWNS  # evaluation episodes start at each of these spawn points ...
+    eval_repeats: int = 1  # ... this many times, each start's initial speed from the seed's evaluation stream
     eval_max_steps: int = CAR_WORLD_MAX_STEPS  # horizon of an evaluation episode (steps of 0.1 s)
     eval_every: int = 10  # RL: evaluate the policy every this many epochs (and before the first update)
-    min_progress: float = 0.5  # a completed episode: on the road for the horizon and at least this share
-    # of the expert's distance from the same start (a car that stops on the road does not complete)
-    threshold: float = 0.9  # completion rate that counts as "reached" for env steps (labels) to threshold
+    threshold: float = 0.9  # mean route completion that counts as "reached" for env steps (labels) to threshold
     path_spawn: int = 6  # the spawn point whose driven paths the map shows (a straight, then the chicane)
     failure_frames: int = 4  # camera frames kept before a car leaves the road (for the report's figure)
 
@@ -191,7 +190,7 @@ def estimated_seconds(method: str, preset: PixelPreset) -> float:
     """A task's rough cost (only the order matters: reproduce starts the longest first)."""
     step, sample = STEP_SECONDS, SAMPLE_SECONDS[preset.arch]
     il_epochs, dagger = preset.imitation.epochs, preset.dagger
-    evaluation = len(preset.eval_spawn_indices) * len(preset.eval_seeds) * preset.eval_max_steps * step
+    evaluation = len(preset.eval_spawn_indices) * preset.eval_repeats * preset.eval_max_steps * step
     clone = preset.demos.pairs * (step + il_epochs * sample)
     if method == "bc":
         return sum(s.pairs * (step + il_epochs * sample) + evaluation for s in preset.bc_sizes)
@@ -219,8 +218,8 @@ def preset_values(preset: PixelPreset) -> dict:
         "ppo_init_log_std": ppo.network.init_log_std, "rri_init_log_std": rri.init_log_std,
         "rri_value_warmup_epochs": rri.value_warmup_epochs, "bonus_lambda": preset.ibrl.bonus_lambda,
         "lambda_sweep": preset.lambda_sweep, "eval_spawn_indices": preset.eval_spawn_indices,
-        "eval_seeds": preset.eval_seeds, "eval_max_steps": preset.eval_max_steps, "eval_every": preset.eval_every,
-        "min_progress": preset.min_progress, "threshold": preset.threshold, "path_spawn": preset.path_spawn,
+        "eval_repeats": preset.eval_repeats, "eval_max_steps": preset.eval_max_steps, "eval_every": preset.eval_every,
+        "success_completion": SUCCESS_COMPLETION, "threshold": preset.threshold, "path_spawn": preset.path_spawn,
         "failure_frames": preset.failure_frames, "env_steps": preset.env_steps, "methods": list(preset.methods),
     }
     return json.loads(json.dumps(d))

@@ -11,9 +11,10 @@ from typing import Optional
 
 import numpy as np
 
+from igrl_edu.experiments.driving import RATES
 from igrl_edu.experiments.from_pixels.preset import METRICS, PRESETS, preset_values
-from igrl_edu.experiments.from_pixels.runs import expert_run
-from igrl_edu.experiments.reporting import compare, num, pair, stat
+from igrl_edu.experiments.from_pixels.runs import TRAIN_KEYS, expert_run
+from igrl_edu.experiments.reporting import compare, num, pair, rate_stat, stat, text
 from igrl_edu.experiments.stats import format_ci, intervals_separate, median_with_censored
 
 EXPERIMENT = "pixels"
@@ -71,10 +72,11 @@ def reaching(values: list, budget: float) -> dict:
 def summarise(runs: list, settings: dict, seeds: int, machine: dict, expert: Optional[dict] = None) -> dict:
     """Aggregate the (method, seed) runs of the from-pixels comparison into summary.json's structure.
 
-    ``expert``: ``runs.expert_run(preset)`` (computed here from ``settings["name"]`` if None).
+    ``expert``: ``runs.expert_run(preset, seeds)`` (computed here from ``settings["name"]`` and the
+    runs' seeds if None). Rates (``driving.RATES``) carry their interval clipped to [0, 1].
     """
     if expert is None:
-        expert = expert_run(PRESETS[settings["name"]])
+        expert = expert_run(PRESETS[settings["name"]], sorted({r["seed"] for r in runs}))
     order = list(settings["methods"])
     methods = {}
     for method in sorted({r["method"] for r in runs}, key=order.index):
@@ -86,11 +88,13 @@ def summarise(runs: list, settings: dict, seeds: int, machine: dict, expert: Opt
             "seeds": [r["seed"] for r in rs],
             "expert_labels": stat([r["expert_labels"] for r in rs]),
             "env_steps": stat([r["env_steps"] for r in rs]),
-            **{m: stat([r[m] for r in rs]) for m in METRICS},
+            **{m: metric_stat(m, [_finite(r[m]) for r in rs]) for m in METRICS},
             "steps_to_threshold": reaching([r["steps_to_threshold"] for r in rs], settings["env_steps"]),
             "labels_to_threshold": reaching([r["labels_to_threshold"] for r in rs], None),
             "curves": _curves(rs),
+            "completion_per_episode": [r["completion"] for r in rs],
             "success_per_episode": [r["success"] for r in rs],
+            "on_road_per_episode": [r["on_road"] for r in rs],
             "distance_per_episode": [r["distance"] for r in rs],
             "paths": [r["path"] for r in rs],
             "failures": [None if r["failure"] is None else {k: v for k, v in r["failure"].items() if k != "frames"}
@@ -103,12 +107,29 @@ def summarise(runs: list, settings: dict, seeds: int, machine: dict, expert: Opt
         entry["failure_frames"] = None if shown is None else {**shown["failure"], "seed": shown["seed"]}
         if first.get("bonus_lambda") is not None:
             entry["bonus_lambda"] = first["bonus_lambda"]
-        for key in ("train_reward_per_step", "train_bonus_per_step", "train_episode_return"):
+        for key in (f"train_{k}" for k in TRAIN_KEYS):
             if key in first:
                 entry[key] = [r[key] for r in rs]
         methods[method] = entry
     return {"experiment": EXPERIMENT, "seeds": seeds, "settings": settings, "machine": machine,
             "expert": expert, "methods": methods}
+
+
+def metric_stat(metric: str, values: list) -> dict:
+    """The ``stat`` of one metric over seeds: a rate with its interval clipped to [0, 1]; |offset| over the
+    seeds in which some car moved (``moving_seeds`` says how many), None where none did."""
+    if metric in RATES:
+        return rate_stat(values)
+    if metric == "mean_abs_offset":
+        finite = [v for v in values if np.isfinite(v)]
+        out = stat(finite) if finite else {"mean": None, "ci95": None}
+        return {**out, "per_seed": [num(v) for v in values], "moving_seeds": len(finite)}
+    return stat(values)
+
+
+def _finite(x) -> float:
+    """A metric as a float, NaN for None (|offset| where no car moved)."""
+    return float("nan") if x is None else float(x)
 
 
 def _curves(rs: list) -> dict:
@@ -119,7 +140,7 @@ def _curves(rs: list) -> dict:
 
 # --------------------------------------------------------------------------- report section
 def _ci(stat: dict, digits: int = 2) -> str:
-    return format_ci(*pair(stat), digits) if stat["mean"] is not None else "n/a"
+    return text(stat, digits)
 
 
 def _reach_text(r: dict, unit: str = "") -> str:
@@ -143,7 +164,7 @@ def section(summary: dict) -> str:
     m, st, seeds, expert = summary["methods"], summary["settings"], summary["seeds"], summary["expert"]
     shape = "×".join(str(d) for d in st["image_shape"])
     demos = st["demos"]
-    n_eval = len(st["eval_spawn_indices"]) * len(st["eval_seeds"])
+    n_eval = len(st["eval_spawn_indices"]) * st["eval_repeats"]
     lines = ["## From pixels: the paper's plan of Sec. 4 on camera frames", ""]
     lines += [
         "The paper planned to train π_IL and π_PPO on camera images, derive π_RRI and π_IBRL from the clone and "
@@ -160,23 +181,28 @@ def section(summary: dict) -> str:
         f"RRI's first {st['rri_value_warmup_epochs']} epochs train its critic only); IBRL λ = {st['bonus_lambda']} "
         f"(paper: 0.05) and λ ∈ {{{', '.join(f'{v:g}' for v in st['lambda_sweep'])}}}; DAgger {st['dagger_rounds']} "
         f"rounds of {st['dagger_num_envs']} × {st['dagger_steps_per_car']} learner steps, β = 1, 0, 0, …; "
-        f"evaluation: one episode of {st['eval_max_steps']} steps from each of {n_eval} (spawn point, seed) pairs, "
-        f"deterministic policy; {seeds} seeds, mean ± 95% CI.",
+        f"evaluation: one episode of {st['eval_max_steps']} steps from each of {n_eval} starts (every spawn point, "
+        f"its initial speed from the seed's evaluation stream), deterministic policy; {seeds} seeds.",
         "",
     ]
     if st["name"] != "paper":
         lines += [_scaled_from(st), ""]
     threshold = st["threshold"]
     lines += [
-        f"Success: on the road for the whole {st['eval_max_steps']} steps; completed: a success that also drove at "
-        f"least {st['min_progress']:g} of the expert's distance from the same start (a car that stops on the road "
-        "succeeds but does not complete).",
+        f"Route completion (the score): the metres an episode drove along the road before it ended, over the metres "
+        f"the scripted expert drives from the same start (spawn point, initial speed) in {st['eval_max_steps']} steps, "
+        f"capped at 1, as the CARLA leaderboard scores routes. Success: completion ≥ {st['success_completion']:g} "
+        "without leaving the road. Stayed on road: on the road for the whole episode, however far it got (a parked "
+        "car stays on the road). |offset|: over the episodes that drove at least half the route. Rates: mean and the "
+        f"95% t interval over seeds, clipped to [0, 1]; the rest mean ± 95% half-width. Every method of a seed is "
+        "scored on that seed's starts; each seed has its own.",
         "",
-        f"| method | uses of the expert | expert labels | env steps | success rate | completion rate | distance (m) | "
-        f"\\|offset\\| (m) | reward/step | env steps to completion ≥ {threshold:g} |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-        f"| scripted expert | privileged state | – | – | {expert['success_rate']:.2f} | 1.00 | {expert['mean_distance']:.1f} | "
-        f"{expert['mean_abs_offset']:.2f} | {expert['reward_per_step']:.2f} | – |",
+        f"| method | uses of the expert | expert labels | env steps | route completion | success rate | stayed on road | "
+        f"distance (m) | \\|offset\\| (m) | reward/step | env steps to completion ≥ {threshold:g} |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+        f"| scripted expert | privileged state | – | – | {expert['route_completion']:.2f} | {expert['success_rate']:.2f} | "
+        f"{expert['on_road_rate']:.2f} | {expert['mean_distance']:.1f} | {expert['mean_abs_offset']:.2f} | "
+        f"{expert['reward_per_step']:.2f} | – |",
     ]
     for method, e in m.items():
         if method == "bc":
@@ -187,8 +213,8 @@ def section(summary: dict) -> str:
             reach = _reach_text(e["steps_to_threshold"])
         lines.append(
             f"| {e['label']} | {e['uses']} | {e['expert_labels']['mean']:,.0f} | {e['env_steps']['mean']:,.0f} | "
-            f"{_ci(e['success_rate'])} | {_ci(e['completion_rate'])} | {_ci(e['mean_distance'], 1)} | "
-            f"{_ci(e['mean_abs_offset'])} | {_ci(e['reward_per_step'])} | {reach} |")
+            f"{_ci(e['route_completion'])} | {_ci(e['success_rate'])} | {_ci(e['on_road_rate'])} | "
+            f"{_ci(e['mean_distance'], 1)} | {_ci(e['mean_abs_offset'])} | {_ci(e['reward_per_step'])} | {reach} |")
     lines += ["", "What this run shows:", ""]
     lines += [f"- {s}" for s in findings(summary)]
     lines += ["", "Figures: `pixels/expert_labels.png` (completion against expert labels and against env steps), "
@@ -209,21 +235,21 @@ def findings(summary: dict) -> list:
     """The comparative sentences of the section, each computed from the summary."""
     m, st, seeds, expert = summary["methods"], summary["settings"], summary["seeds"], summary["expert"]
     out, threshold, budget = [], st["threshold"], st["env_steps"]
-    completion = f"completion rate (threshold {threshold:g})"
+    score = "route completion"
     if "bc" in m:
         e = m["bc"]
         labels = e["curves"]["expert_labels"][0]
-        done = np.asarray(e["curves"]["completion_rate"], dtype=float).mean(axis=0)
+        done = np.asarray(e["curves"]["route_completion"], dtype=float).mean(axis=0)
         points = ", ".join(f"{c:.2f} at {int(n):,}" for n, c in zip(labels, done))
-        out.append(f"Cloning along the expert-data axis (mean completion rate over seeds, by expert labels): {points}. "
+        out.append(f"Cloning along the expert-data axis (mean route completion over seeds, by expert labels): {points}. "
                    f"π_IL, the {int(e['expert_labels']['mean']):,}-frame clone that DAgger, RRI and IBRL start from, "
-                   f"completes {_ci(e['completion_rate'])} of the episodes.")
+                   f"completes {_ci(e['route_completion'])} of the route (success {_ci(e['success_rate'])}).")
     if "dagger" in m and "bc" in m:
         d = m["dagger"]
         out.append("DAgger against its starting clone: " + compare(
-            "DAgger", d["completion_rate"], "π_IL", m["bc"]["completion_rate"], "completion rate", seeds, 2))
+            "DAgger", d["route_completion"], "π_IL", m["bc"]["route_completion"], score, seeds, 2))
         r = d["labels_to_threshold"]
-        out.append(f"DAgger completed ≥ {threshold:g} of the episodes in {r['reached']}/{r['seeds']} seeds within "
+        out.append(f"DAgger reached a route completion ≥ {threshold:g} in {r['reached']}/{r['seeds']} seeds within "
                    f"{st['dagger_rounds']} rounds ({int(d['expert_labels']['mean']):,} expert labels, "
                    f"{int(d['env_steps']['mean']):,} env steps of its own rollouts)"
                    + (f"; median {r['median']:,.0f} labels" if r["median"] is not None else "")
@@ -232,51 +258,55 @@ def findings(summary: dict) -> list:
         if method in m and "bc" in m:
             e = m[method]
             out.append(f"{e['label']} against π_IL: " + compare(
-                e["label"], e["completion_rate"], "π_IL", m["bc"]["completion_rate"], "completion rate", seeds, 2)
-                + f" Completion ≥ {threshold:g}: {_reach_text(e['steps_to_threshold'])} within {budget:,} env steps, "
-                f"with no expert labels beyond π_IL's; final success rate {_ci(e['success_rate'])}.")
+                e["label"], e["route_completion"], "π_IL", m["bc"]["route_completion"], score, seeds, 2)
+                + f" Route completion ≥ {threshold:g}: {_reach_text(e['steps_to_threshold'])} within {budget:,} env "
+                f"steps, with no expert labels beyond π_IL's; final success rate {_ci(e['success_rate'])}.")
     if "ppo" in m:
         e = m["ppo"]
-        out.append(f"PPO from scratch: completion ≥ {threshold:g} {_reach_text(e['steps_to_threshold'])} within "
-                   f"{budget:,} env steps; final completion {_ci(e['completion_rate'])}, success {_ci(e['success_rate'])}, "
-                   f"distance {_ci(e['mean_distance'], 1)} m.")
+        out.append(f"PPO from scratch: route completion ≥ {threshold:g} {_reach_text(e['steps_to_threshold'])} within "
+                   f"{budget:,} env steps; final route completion {_ci(e['route_completion'])}, success "
+                   f"{_ci(e['success_rate'])}, distance {_ci(e['mean_distance'], 1)} m.")
         for method in ("rri", "ibrl", "dagger"):
             if method in m:
                 out.append(f"{m[method]['label']} against PPO from scratch: " + compare(
-                    m[method]["label"], m[method]["completion_rate"], "PPO", e["completion_rate"], "completion rate",
-                    seeds, 2))
+                    m[method]["label"], m[method]["route_completion"], "PPO", e["route_completion"], score, seeds, 2))
     if "rri" in m and "rri_frozen" in m:
         out.append("Freezing the convolutions (Sec. 6.1): " + compare(
-            "frozen RRI", m["rri_frozen"]["completion_rate"], "RRI", m["rri"]["completion_rate"], "completion rate",
-            seeds, 2))
+            "frozen RRI", m["rri_frozen"]["route_completion"], "RRI", m["rri"]["route_completion"], score, seeds, 2))
     sweep = sorted((e["bonus_lambda"], k) for k, e in m.items() if e.get("bonus_lambda") is not None)
     if len(sweep) > 1:
-        cells = "; ".join(f"λ = {lam:g}: completion {_ci(m[k]['completion_rate'])}, distance "
+        cells = "; ".join(f"λ = {lam:g}: route completion {_ci(m[k]['route_completion'])}, distance "
                           f"{_ci(m[k]['mean_distance'], 1)} m" for lam, k in sweep)
         apart = [(a, b) for i, (_, a) in enumerate(sweep) for _, b in sweep[i + 1:]
-                 if _differs(m[a]["mean_distance"], m[b]["mean_distance"])]
-        verdict = ("the distance differs (95% intervals apart) between " + ", and between ".join(
+                 if _differs(m[a]["route_completion"], m[b]["route_completion"])]
+        verdict = ("the route completion differs (95% intervals apart) between " + ", and between ".join(
                    f"λ = {m[a]['bonus_lambda']:g} and {m[b]['bonus_lambda']:g}" for a, b in apart)) if apart else \
-            f"no two λ can be told apart in distance with {seeds} seeds"
+            f"no two λ can be told apart in route completion with {seeds} seeds"
         out.append(f"The λ sweep: {cells}; {verdict}.")
     for e in m.values():
         if e.get("bonus_lambda") is not None and e.get("train_bonus_per_step"):
             bonus = float(np.mean([np.mean(b) for b in e["train_bonus_per_step"]]))
             reward = float(np.mean([np.mean(r) for r in e["train_reward_per_step"]]))
             sigma = float(np.mean(e["policy_std"]))
+            moved = ""
+            if e.get("train_policy_step"):
+                steps = np.asarray(e["train_policy_step"], dtype=float)  # (seeds, epochs)
+                kls = np.asarray(e["train_approx_kl"], dtype=float)
+                moved = (f"; its update moved the policy's parameters by {np.nanmedian(steps):.2g} per epoch "
+                         f"(median over epochs and seeds; smallest seed median {np.nanmin(np.nanmedian(steps, 1)):.2g}) "
+                         f"with an approx. KL of {np.nanmedian(kls):.2g} per epoch")
             out.append(f"{e['label']}: during training the eq. (6) bonus averaged {bonus:.3g} per step against a lane "
-                       f"reward of {reward:.2f} per step ({abs(bonus) / max(reward, 1e-9):.3g} times as large); the final "
-                       f"policy σ (mean over components and seeds) is {sigma:.2f}, from {np.exp(st['ppo_init_log_std']):.2f} "
-                       "at the start.")
-    half = st["min_progress"] * expert["mean_distance"]
+                       f"reward of {reward:.2f} per step ({abs(bonus) / max(reward, 1e-9):.3g} times as large){moved}; "
+                       f"the final policy σ (mean over components and seeds) is {sigma:.2f}, from "
+                       f"{np.exp(st['ppo_init_log_std']):.2f} at the start.")
     for method, e in m.items():
-        succ, dist = e["success_rate"]["mean"], e["mean_distance"]["mean"]
-        if succ is not None and succ >= 0.5 and dist < half:
-            out.append(f"{e['label']} keeps to the road without getting far: success {_ci(e['success_rate'])} but "
-                       f"{dist:.1f} m driven on average, under {st['min_progress']:g} of the expert's "
-                       f"{expert['mean_distance']:.1f} m (its cars stop or crawl).")
+        on_road, done = e["on_road_rate"]["mean"], e["route_completion"]["mean"]
+        if on_road is not None and on_road >= 0.5 and done < 0.5:
+            out.append(f"{e['label']} keeps to the road without getting far: it stayed on the road in "
+                       f"{_ci(e['on_road_rate'])} of the episodes but completed {_ci(e['route_completion'])} of the "
+                       "route (its cars stop or crawl): not a success.")
     out += _aims(summary)
-    spawns = [k for _ in st["eval_seeds"] for k in st["eval_spawn_indices"]]  # the order of the episodes
+    spawns = [k for _ in range(st["eval_repeats"]) for k in st["eval_spawn_indices"]]  # the order of the episodes
     where = []
     for e in m.values():
         failed = np.asarray([[1 - ok for ok in run] for run in e["success_per_episode"]])  # (seeds, episodes)
@@ -284,32 +314,36 @@ def findings(summary: dict) -> list:
         if often:
             where.append(f"{e['label']}: {', '.join(map(str, often))}")
     if where:
-        out.append("Spawn points from which the car leaves the road in at least half of the seeds' episodes — "
-                   + "; ".join(where) + ".")
+        out.append("Spawn points from which the car fails (does not complete 0.9 of the route on the road) in at least "
+                   "half of the seeds' episodes — " + "; ".join(where) + ".")
     fails = [e for e in m.values() if e["failure_frames"] is not None]
     if fails:
         where = "; ".join(f"{e['label']}: seed {e['failure_frames']['seed']} from spawn point "
                           f"{e['failure_frames']['spawn_index']} after {e['failure_frames']['distance']:.0f} m"
                           for e in fails)
-        out.append(f"Where cars leave the road (the first failing episode of one seed; its last frames are in "
-                   f"`pixels/camera.png`): {where}.")
+        out.append(f"Where cars leave the road (the first such episode of one seed's final evaluation; its last "
+                   f"frames, as the policy saw them, are in `pixels/camera.png`): {where}.")
     return out
 
 
 def _aims(summary: dict) -> list:
-    """The issue's hopes, each stated as met or not met by this run, on success and on completion."""
+    """The comparison's aims, each stated as met or not met by this run: route completion and success.
+
+    The aims: DAgger >= 0.95 within 3 rounds from the small clone; RRI and IBRL >= 0.9 within the
+    env-step budget with no expert label beyond the clone's.
+    """
     m, st = summary["methods"], summary["settings"]
     out = []
 
     def verdict(e: dict, level: float) -> str:
         return "; ".join(f"{what} {_ci(e[key])}: {'met' if e[key]['mean'] >= level else 'not met'}"
-                         for what, key in (("success", "success_rate"), ("completion", "completion_rate")))
+                         for what, key in (("route completion", "route_completion"), ("success", "success_rate")))
 
     if "dagger" in m:
-        out.append(f"Aim: DAgger ≥ 95% within 3 rounds from the small clone — after {st['dagger_rounds']} rounds, "
+        out.append(f"Aim: DAgger ≥ 0.95 within 3 rounds from the small clone — after {st['dagger_rounds']} rounds, "
                    f"{verdict(m['dagger'], 0.95)}.")
     for method in ("rri", "ibrl"):
         if method in m:
-            out.append(f"Aim: {m[method]['label']} ≥ 90% within the budget with no further labels — after "
+            out.append(f"Aim: {m[method]['label']} ≥ 0.9 within the budget with no further labels — after "
                        f"{st['env_steps']:,} env steps, {verdict(m[method], 0.9)}.")
     return out

@@ -27,12 +27,14 @@ task-performance metrics, as well as convergence rates". Images made it "weeks, 
   part of its budget. The clone pi_IL that RRI and IBRL start from is cloned on ``demos``
   (two clean expert episodes from one spawn point, 400 frames: the clone is brittle), and
   DAgger starts from the same frames.
-- Metrics, per method and seed, from every spawn point (``evaluate``): success rate (on the
-  road for the whole horizon), distance before leaving the road (m), mean |lateral offset|
-  (m) and lane reward per step (``driving.LaneEvaluation``). A car that stops on the road
-  "succeeds": read the distance beside the success. Convergence: the same metrics along
-  training, every ``eval_every`` epochs (RL) or after every round (DAgger), against env steps
-  and expert labels.
+- Metrics, per method and seed, from every spawn point (``evaluate``, ``driving.LaneEvaluation``):
+  route completion (the metres driven over the expert's from the same start, capped at 1: the
+  score), success rate (completion >= 0.9 without leaving the road), the share of episodes that
+  stayed on the road (however far they got), distance (m), mean |lateral offset| over the
+  moving episodes (m) and lane reward per step. The starts come from the seed
+  (``driving.evaluation_starts``): every method of a seed drives the same ones. Convergence:
+  the same metrics along training, every ``eval_every`` epochs (RL) or after every round
+  (DAgger), against env steps and expert labels.
 
 ``run_method(method, seed, preset, device)`` runs one (method, seed) and returns a JSON-ready
 dict, as ``paper_fake_carla.run_method`` does; the settings are in ``preset``, and ``report`` and
@@ -41,7 +43,6 @@ dict, as ``paper_fake_carla.run_method`` does; the settings are in ``preset``, a
 from __future__ import annotations
 
 import dataclasses
-import functools
 import time
 from typing import Callable, Optional
 
@@ -50,12 +51,12 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from igrl_edu.algorithms import dagger, ibrl, imitation, ppo, rri
-from igrl_edu.algorithms.runner import ExpertActor, PolicyActor, Runner
+from igrl_edu.algorithms.runner import ExpertActor, Runner
 from igrl_edu.algorithms.training import resolve_device
 from igrl_edu.envs import CAR_WORLD_ID
 from igrl_edu.envs.experts import LaneExpert, lane_experts
 from igrl_edu.envs.wrappers import newest_frame
-from igrl_edu.experiments.driving import drive_many, evaluate_lane_policy
+from igrl_edu.experiments.driving import LaneEvaluation, drive_many, evaluation_starts, expert_routes
 from igrl_edu.experiments.experiment import seeded
 from igrl_edu.experiments.from_pixels.preset import METRICS, PixelPreset
 from igrl_edu.experiments.lane_task import DemoSpec, one_env_per_start
@@ -89,29 +90,63 @@ def clone(spec: DemoSpec, preset: PixelPreset, seed: int, device: str) -> Gaussi
     return imitation.train(expert_frames(spec, preset, seed), seeded(preset.imitation, seed, device), quiet=True).policy
 
 
-def evaluate(policy, preset: PixelPreset) -> dict:
-    """The ``METRICS`` of ``policy`` (or the expert) from every evaluation spawn point and seed.
+def starts(preset: PixelPreset, seed: int) -> tuple:
+    """(spawn indices, reset seeds) of the evaluation episodes of ``seed``: the same for every method of it."""
+    return evaluation_starts(seed, preset.eval_spawn_indices, preset.eval_repeats)
 
-    Besides the means: ``success`` and ``completed`` (0/1) and ``distance`` (m) per episode, in
-    the order (seed, spawn point) of ``eval_seeds`` x ``eval_spawn_indices``.
+
+class Views:
+    """A sink that keeps, per car, the last ``keep`` camera frames the policy saw and the car's offset then.
+
+    At step t the policy sees x_t (its newest frame is the picture) with the car at offset o_t, the
+    offset of the state it acts in: the reset's for t = 0, then the one the step before returned.
+    The pair (frame, offset) of one entry is therefore of one moment, before the action of step t.
     """
-    ev = _lane_evaluation(policy, preset)
-    completed = ev.success & (ev.distance >= preset.min_progress * expert_distances(preset))
-    return {**ev.as_dict(), "completion_rate": float(completed.mean()), "success": ev.success.astype(int).tolist(),
-            "completed": completed.astype(int).tolist(), "distance": ev.distance.round(2).tolist()}
+
+    def __init__(self, channels: int, keep: Optional[int] = None):
+        self.channels, self.keep = channels, keep
+        self.frames, self.offsets, self.steps = None, None, None
+
+    def start(self, reset_info: dict) -> None:
+        offsets = np.asarray(reset_info["offset"], dtype=np.float64)
+        self._now = offsets.copy()  # o_t of each car's current state
+        self.frames, self.offsets = [[] for _ in offsets], [[] for _ in offsets]
+        self.steps = [0] * len(offsets)
+
+    def add(self, t, x, step, rew, terminated, truncated, info, active) -> None:
+        for i in range(len(rew)):
+            if active is not None and not active[i]:
+                continue
+            self.frames[i].append(newest_frame(x[i].cpu().numpy(), self.channels))
+            self.offsets[i].append(float(self._now[i]))
+            self.steps[i] += 1
+            if self.keep is not None and len(self.frames[i]) > self.keep:
+                self.frames[i].pop(0)
+                self.offsets[i].pop(0)
+        # the state the next step acts in: after an episode's end, the top-level info is the next reset's
+        self._now = np.asarray(info["offset"], dtype=np.float64)
 
 
-def _lane_evaluation(controller, preset: PixelPreset):
-    return evaluate_lane_policy(controller, preset.eval_spawn_indices, preset.eval_seeds, preset.eval_max_steps,
-                                preset.env_kwargs, wrapper=preset.wrapper)
+def evaluate(policy, preset: PixelPreset, seed: int, views: bool = False) -> dict:
+    """The ``METRICS`` of ``policy`` (or the expert) on the evaluation starts of ``seed``.
 
-
-@functools.lru_cache(maxsize=8)
-def expert_distances(preset: PixelPreset) -> np.ndarray:
-    """(E,) metres the scripted expert drives in each evaluation episode of ``preset``."""
-    distances = _lane_evaluation(LaneExpert(), preset).distance
-    distances.setflags(write=False)
-    return distances
+    Besides the means, per episode in the order of ``starts(preset, seed)``: ``completion``,
+    ``success`` (0/1), ``on_road`` (0/1) and ``distance`` (m); ``paths``, the xy of every episode
+    (m, one decimal). With ``views``: ``views``, the last ``preset.failure_frames`` camera frames
+    each car's policy saw, with the offsets then and the episode's length (``Views``), recorded
+    during these very episodes.
+    """
+    spawns, seeds = starts(preset, seed)
+    sink = Views(preset.image_shape[0], preset.failure_frames) if views else None
+    trajectories = drive_many(policy, spawns, seeds, preset.env_kwargs, preset.eval_max_steps, wrapper=preset.wrapper,
+                              sink=sink)
+    ev = LaneEvaluation.of(trajectories, expert_routes(spawns, seeds, preset.eval_max_steps, preset.env_kwargs))
+    out = {**ev.as_dict(), "completion": ev.completion.round(4).tolist(), "success": ev.success.astype(int).tolist(),
+           "on_road": ev.on_road.astype(int).tolist(), "distance": ev.distance.round(2).tolist(),
+           "paths": [np.round(t.xy, 1).tolist() for t in trajectories]}
+    if views:
+        out["views"] = [{"frames": f, "offsets": o, "steps": n} for f, o, n in zip(sink.frames, sink.offsets, sink.steps)]
+    return out
 
 
 class EvaluateEvery:
@@ -123,15 +158,14 @@ class EvaluateEvery:
     draws no random numbers, so the training run is the same with or without it.
     """
 
-    def __init__(self, preset: PixelPreset, epochs: int, update: Callable = ppo.update):
-        self.preset, self.epochs, self.update = preset, epochs, update
+    def __init__(self, preset: PixelPreset, epochs: int, seed: int, update: Callable = ppo.update):
+        self.preset, self.epochs, self.seed, self.update = preset, epochs, seed, update
         self.done = 0
         self.points: list = []  # {"env_steps", metric...} per evaluation
 
     def _evaluate(self, policy) -> None:
-        metrics = evaluate(policy, self.preset)
         self.points.append({"env_steps": self.done * self.preset.ppo.steps_per_epoch,
-                            **{k: metrics[k] for k in METRICS}})
+                            **_metrics(policy, self.preset, self.seed)})
 
     def __call__(self, policy, value_fn, *args, **kwargs) -> dict:
         if self.done == 0:
@@ -148,14 +182,14 @@ def run_method(method: str, seed: int, preset: PixelPreset, device: str = "cpu",
     """Train ``method`` with ``seed`` on camera frames; return its metrics and curves (JSON-ready).
 
     Keys: method, seed, expert_labels (expert actions the method used), env_steps (env steps
-    the learner drove), the ``METRICS`` of the final policy (``success_rate``,
-    ``completion_rate``, ``mean_distance``, ``reward_per_step``, ``mean_abs_offset``) and per
-    evaluation episode (``success``, ``completed``, ``distance``), ``curve`` (the same metrics along training: a list of dicts
-    with ``env_steps`` and ``expert_labels``), ``steps_to_threshold`` and ``labels_to_threshold``
-    (env steps and expert labels of the first evaluation with completion >= threshold; None if
-    never: censored at the budget), ``path`` (the car's xy
-    from ``path_spawn``), ``failure`` (the camera frames before the first evaluation episode
-    that left the road, or None), ``policy_std``, ``wall_time`` and ``cpu_time`` (s).
+    the learner drove), the ``METRICS`` of the final policy on the seed's evaluation starts and
+    per evaluation episode (``completion``, ``success``, ``on_road``, ``distance``), ``curve``
+    (the same metrics along training: a list of dicts with ``env_steps`` and ``expert_labels``),
+    ``steps_to_threshold`` and ``labels_to_threshold`` (env steps and expert labels of the first
+    evaluation with route completion >= threshold; None if never: censored at the budget),
+    ``path`` (the car's xy from ``path_spawn`` in the final evaluation), ``failure`` (the camera
+    frames of the final evaluation's first episode that left the road, or None), ``policy_std``,
+    RL methods' per-epoch training diagnostics, ``wall_time`` and ``cpu_time`` (s).
     """
     if method not in preset.methods:
         raise ValueError(f"method must be one of {preset.methods}; got {method!r}")
@@ -167,10 +201,10 @@ def run_method(method: str, seed: int, preset: PixelPreset, device: str = "cpu",
     if method == "bc":
         policy = pi_il
         curve = []
-        for spec in preset.bc_sizes:
+        for spec in preset.bc_sizes:  # the seed's data sets are nested: its first episodes, then more
             p = pi_il if spec == preset.demos else clone(spec, preset, seed, device)
             curve.append({"expert_labels": spec.pairs, "env_steps": 0, "episodes": spec.n_episodes,
-                          "spawn_points": list(spec.spawn_points), **_metrics(p, preset)})
+                          "spawn_points": list(spec.spawn_points), **_metrics(p, preset, seed)})
     elif method == "dagger":
         policy, curve, env_steps, labels = _dagger(pi_il, preset, seed, device)
     else:
@@ -180,20 +214,21 @@ def run_method(method: str, seed: int, preset: PixelPreset, device: str = "cpu",
             labels = 0
         for point in curve:
             point["expert_labels"] = labels
-    final = evaluate(policy, preset)
-    reached = [p for p in curve if p["completion_rate"] >= preset.threshold]
+    final = evaluate(policy, preset, seed, views=True)
+    reached = [p for p in curve if p["route_completion"] >= preset.threshold]
+    spawns = starts(preset, seed)[0]
     out = {
         "method": method,
         "seed": seed,
         "expert_labels": labels,
         "env_steps": env_steps,
-        **final,
+        **{k: v for k, v in final.items() if k not in ("paths", "views")},
         "curve": curve,
         # the first evaluation at or above the threshold; None: never within the budget (censored)
         "steps_to_threshold": reached[0]["env_steps"] if reached else None,
         "labels_to_threshold": reached[0]["expert_labels"] if reached else None,
-        "path": _path(policy, preset),
-        "failure": failure_frames(policy, preset, final),
+        "path": final["paths"][spawns.index(preset.path_spawn)] if preset.path_spawn in spawns else None,
+        "failure": failure_frames(final, preset, seed),
         "policy_std": policy.std.tolist(),
         **extra,
         "wall_time": time.perf_counter() - start,
@@ -202,8 +237,8 @@ def run_method(method: str, seed: int, preset: PixelPreset, device: str = "cpu",
     return out
 
 
-def _metrics(policy, preset: PixelPreset) -> dict:
-    metrics = evaluate(policy, preset)
+def _metrics(policy, preset: PixelPreset, seed: int) -> dict:
+    metrics = evaluate(policy, preset, seed)
     return {k: metrics[k] for k in METRICS}
 
 
@@ -214,7 +249,7 @@ def _dagger(pi_il, preset: PixelPreset, seed: int, device: str):
     venv = training_env(preset, n)
     try:
         result = dagger.train(venv, lane_experts(n), config, initial=expert_frames(preset.demos, preset, seed),
-                              evaluate=lambda p: _metrics(p, preset), quiet=True)
+                              evaluate=lambda p: _metrics(p, preset, seed), quiet=True)
     finally:
         venv.close()
     curve = [{"round": r["round"], "beta": r["beta"], "expert_share": _num(r["expert_share"]),
@@ -225,8 +260,8 @@ def _dagger(pi_il, preset: PixelPreset, seed: int, device: str):
 
 
 def _num(x: float) -> Optional[float]:
-    """A float for JSON: None for NaN (round 0 of DAgger has no learner steps)."""
-    return None if np.isnan(x) else float(x)
+    """A float for JSON: None for NaN (round 0 of DAgger has no learner steps; |offset| where no car moved)."""
+    return None if x is None or np.isnan(x) else float(x)
 
 
 def frozen_layers(policy: GaussianPolicy) -> tuple:
@@ -234,9 +269,14 @@ def frozen_layers(policy: GaussianPolicy) -> tuple:
     return tuple(name for name in policy.layer_names() if name.startswith("body.convs."))
 
 
+#: What an RL method's summary keeps of each training epoch (``ppo.train``'s history).
+TRAIN_KEYS = ("reward_per_step", "bonus_per_step", "episode_return", "approx_kl", "policy_step", "policy_grad_norm",
+              "value_grad_norm", "policy_clip_factor", "value_clip_factor")
+
+
 def _rl(method: str, pi_il, preset: PixelPreset, seed: int, device: str, quiet: bool):
     """One RL run with its learning curve: PPO from scratch, RRI (frozen or not) or IBRL."""
-    hook = EvaluateEvery(preset, preset.ppo.epochs)
+    hook = EvaluateEvery(preset, preset.ppo.epochs, seed)
     venv = training_env(preset, preset.ppo.num_envs)
     lam = bonus_lambda(method, preset)
     try:
@@ -254,9 +294,7 @@ def _rl(method: str, pi_il, preset: PixelPreset, seed: int, device: str, quiet: 
     history = result.history
     extra = {
         "bonus_lambda": lam,
-        "train_reward_per_step": [h["reward_per_step"] for h in history],
-        "train_bonus_per_step": [h["bonus_per_step"] for h in history],
-        "train_episode_return": [h["episode_return"] for h in history],
+        **{f"train_{key}": [_num(h.get(key)) for h in history] for key in TRAIN_KEYS},
         "interrupted": result.interrupted,
     }
     return result.policy, hook.points, extra
@@ -269,69 +307,45 @@ def bonus_lambda(method: str, preset: PixelPreset) -> Optional[float]:
     return float(method.split("_", 1)[1]) if method.startswith("ibrl_") else None
 
 
-def _path(policy, preset: PixelPreset) -> list:
-    """The car's xy (m, one decimal) driving ``policy`` from ``path_spawn`` with the first evaluation seed."""
-    traj = drive_many(policy, [preset.path_spawn], [preset.eval_seeds[0]], preset.env_kwargs, preset.eval_max_steps,
-                      wrapper=preset.wrapper)[0]
-    return np.round(traj.xy, 1).tolist()
+def failure_frames(final: dict, preset: PixelPreset, seed: int) -> Optional[dict]:
+    """The camera frames before the car left the road, in the final evaluation's first episode that did.
 
-
-class _Views:
-    """A sink that keeps the newest camera frame the policy saw at every step, and the offsets."""
-
-    def __init__(self, channels: int):
-        self.channels, self.frames, self.offsets = channels, [], []
-
-    def add(self, t, x, step, rew, terminated, truncated, info, active) -> None:
-        self.frames.append(newest_frame(x[0].cpu().numpy(), self.channels))
-        final = info.get("final_info", {})
-        self.offsets.append(float((final if (terminated[0] or truncated[0]) else info)["offset"][0]))
-
-
-def failure_frames(policy, preset: PixelPreset, final: Optional[dict] = None) -> Optional[dict]:
-    """The camera frames before the car leaves the road, in the first evaluation episode that does.
-
-    Returns None if every episode stays on the road, else {spawn_index, eval_seed (the
-    episode's reset seed), distance, frames (the last ``failure_frames`` views, uint8 H x W x 3
-    as lists), offsets (m, at those steps), steps (the episode's length)}.
+    The frames are the evaluation's own (``evaluate(..., views=True)`` recorded them while the cars
+    drove together), not a replay. Returns None if every episode stayed on the road, else
+    {spawn_index, eval_seed (the episode's reset seed), distance, frames (the last
+    ``failure_frames`` views, uint8 H x W x 3 as lists), offsets (m, of the state each frame
+    shows), first_step (the step of the first frame kept), steps (the episode's length)}.
     """
-    final = final if final is not None else evaluate(policy, preset)
-    pairs = [(k, s) for s in preset.eval_seeds for k in preset.eval_spawn_indices]
-    failed = [i for i, ok in enumerate(final["success"]) if not ok]
+    failed = [i for i, ok in enumerate(final["on_road"]) if not ok]
     if not failed:
         return None
     i = failed[0]
-    spawn, seed = pairs[i]
-    venv = one_env_per_start([spawn], preset.env_kwargs, preset.eval_max_steps, wrapper=preset.wrapper)
-    try:
-        runner = Runner(venv, policy.obs_norm, policy.device)
-        runner.reset(seed=[seed])
-        views = _Views(preset.image_shape[0])
-        runner.run(PolicyActor(policy, deterministic=True), views, episodes_per_env=1,
-                   max_steps=preset.eval_max_steps + 1)
-    finally:
-        venv.close()
-    # the frame the policy saw at each step, up to the step that left the road
-    keep = slice(max(0, len(views.frames) - preset.failure_frames), len(views.frames))
-    frames = [np.round(np.clip(f, 0, 1) * 255).astype(np.uint8).tolist() for f in views.frames[keep]]
-    return {"spawn_index": spawn, "eval_seed": seed, "distance": final["distance"][i], "frames": frames,
-            "offsets": views.offsets[keep], "steps": len(views.frames)}
+    spawns, seeds = starts(preset, seed)
+    view = final["views"][i]
+    frames = [np.round(np.clip(f, 0, 1) * 255).astype(np.uint8).tolist() for f in view["frames"]]
+    return {"spawn_index": spawns[i], "eval_seed": seeds[i], "distance": final["distance"][i], "frames": frames,
+            "offsets": view["offsets"], "first_step": view["steps"] - len(frames), "steps": view["steps"]}
 
 
-def expert_run(preset: PixelPreset) -> dict:
-    """The scripted expert on the evaluation episodes, its path, and camera frames along it (for the figures)."""
-    metrics = evaluate(LaneExpert(), preset)
-    traj = drive_many(LaneExpert(), [preset.path_spawn], [preset.eval_seeds[0]], preset.env_kwargs,
-                      preset.eval_max_steps, wrapper=preset.wrapper)[0]
-    venv = one_env_per_start([preset.path_spawn], preset.env_kwargs, preset.eval_max_steps, wrapper=preset.wrapper)
+def expert_run(preset: PixelPreset, seeds) -> dict:
+    """The scripted expert on every seed's evaluation starts (means over seeds), its path from ``path_spawn``
+    in the first seed's evaluation, and camera frames along it (for the figures)."""
+    seeds = list(seeds)
+    per_seed = [evaluate(LaneExpert(), preset, s) for s in seeds]
+    metrics = {k: float(np.nanmean([m[k] for m in per_seed])) for k in METRICS}
+    spawns, eval_seeds = starts(preset, seeds[0])
+    k = spawns.index(preset.path_spawn) if preset.path_spawn in spawns else 0
+    venv = one_env_per_start([spawns[k]], preset.env_kwargs, preset.eval_max_steps, wrapper=preset.wrapper)
     try:
         runner = Runner(venv)
-        runner.reset(seed=[preset.eval_seeds[0]])
-        views = _Views(preset.image_shape[0])
+        runner.reset(seed=[eval_seeds[k]])
+        views = Views(preset.image_shape[0])
+        views.start(runner.reset_info)
         runner.run(ExpertActor(lane_experts(1)), views, episodes_per_env=1, max_steps=preset.eval_max_steps + 1)
     finally:
         venv.close()
-    picks = np.linspace(0, len(views.frames) - 1, 4).round().astype(int)
-    return {**{k: metrics[k] for k in METRICS}, "path": np.round(traj.xy, 1).tolist(),
-            "frames": [np.round(views.frames[i] * 255).astype(np.uint8).tolist() for i in picks],
+    frames = views.frames[0]
+    picks = np.linspace(0, len(frames) - 1, 4).round().astype(int)
+    return {**metrics, "path": per_seed[0]["paths"][k], "distance_per_seed": [m["mean_distance"] for m in per_seed],
+            "frames": [np.round(frames[i] * 255).astype(np.uint8).tolist() for i in picks],
             "frame_steps": picks.tolist()}
