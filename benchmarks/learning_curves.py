@@ -79,7 +79,8 @@ def ppo_changes(pairs) -> dict:
 def run(task: str, seed: int, args) -> list:
     changes = ppo_changes(args.ppo)
     if task == "carworld":
-        result = ppo.train(CAR_WORLD_ID, ppo.PPOConfig(**{**CARWORLD, **changes}, seed=seed), quiet=True)
+        config = ppo.PPOConfig(**{**CARWORLD, "epochs": args.carworld_epochs, **changes}, seed=seed)
+        result = ppo.train(CAR_WORLD_ID, config, quiet=True)
         return curve(result, "reward_per_step")
     if task == "pendulum":
         config = ppo.PPOConfig(**{**PENDULUM, **changes}, epochs=args.pendulum_epochs, seed=seed,
@@ -146,6 +147,7 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=4, help="seeds 0..N-1 (default 4)")
     p.add_argument("--pendulum-epochs", type=int, default=25, help="Pendulum updates of 4096 steps (default 25)")
     p.add_argument("--fake-carla-epochs", type=int, default=60, help="Fake CARLA quick epochs (default 60)")
+    p.add_argument("--carworld-epochs", type=int, default=100, help="CarWorld epochs of 1000 steps (default 100)")
     p.add_argument("--hopper-epochs", type=int, default=50, help="Hopper-v5 updates of 2048 steps (default 50)")
     p.add_argument("--ppo", action="append", metavar="FIELD=VALUE", help="set a PPOConfig field in every run")
     p.add_argument("--version", default="", help="a label kept in the file (e.g. the commit)")

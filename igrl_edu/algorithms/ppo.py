@@ -10,13 +10,15 @@ Pseudocode (Algorithm 2 with PPO's pieces, as this file implements it)::
     for k = 0, 1, ..., K-1:                                        # K = epochs
         run pi_theta_k for T steps: x_t, a_t, log pi_k(a_t|x_t), r_t, V_phi(x_t)   # Alg. 2, lines 4-8
         (IBRL only) r_t <- r_t + bonus_t                            # eq. (6)
+        (norm_reward only) r_t <- r_t / std(R), R the running discounted return
         A_t <- GAE(gamma, lambda) from r_t, V_phi(x_t), V_phi(x_t+1)  # eq. (4) when lambda = 1
         G_t <- A_t + V_phi(x_t)                                     # targets for the value
         for e = 1 .. update_epochs, for each minibatch:             # Alg. 2, lines 9-10, as PPO does them
             R_t <- pi_theta(a_t|x_t) / pi_theta_k(a_t|x_t)
             L <- -mean min(R_t A_t, clip(R_t, 1-eps, 1+eps) A_t)    # eq. (5), corrected
                  + c_v 1/2 mean (V_phi(x_t) - G_t)^2 - c_e mean H[pi_theta(.|x_t)]
-            theta, phi <- Adam step on L (global grad norm clipped)
+            g_theta, g_phi <- grad L; each clipped to norm max_grad_norm on its own
+            theta, phi <- Adam step with g_theta, g_phi
     return pi_theta_K
 
 x_t is the observation as the policy saw it (normalised when ``obs_norm`` is on): the buffer
@@ -28,8 +30,21 @@ R_t: ``ratio``;  A_t: ``adv``;  G_t: ``ret``.
 
 Details that matter for continuous actions (following CleanRL's ppo_continuous_action):
 state-independent log-std; the clipped action goes to the env, the raw sample to log-probs;
-advantage normalisation per minibatch; global grad-norm clipping; orthogonal initialisation;
-optional observation normalisation. Truncation (time limit) is not termination: we bootstrap
+advantage normalisation per minibatch; grad-norm clipping; orthogonal initialisation;
+optional observation and reward normalisation.
+
+Why the policy's and the value's gradients are clipped apart (``clip_grad="separate"``). The
+policy loss does not grow with the reward's scale (its advantages are normalised per
+minibatch); the value loss grows with its square. CleanRL and Stable-Baselines3 clip one norm
+over both (``clip_grad="global"``): with returns of ~10^5 (IBRL's eq. (6) bonus with a narrow
+pi_IL is ~10^4 per step) the value's gradient is ~10^6 times the policy's, the common clip
+factor ~10^-6, and the policy's gradient, shrunk by it, falls below Adam's eps: the policy stops
+moving while every loss looks normal. Clipped apart, each network's step is bounded by its own
+gradient alone, whatever the other's scale. The history logs both gradient norms before
+clipping, both clip factors and ``policy_step`` (how far an epoch moved theta), so that a starved
+update shows. ``norm_reward`` (SB3's ``VecNormalize(norm_reward=True)``, as CleanRL's MuJoCo
+PPO does) divides the rewards by the running std of the discounted return instead, so that no
+gradient is large in the first place. Truncation (time limit) is not termination: we bootstrap
 from V(s_T). BatchNorm and dropout layers run in eval mode throughout RL, so that the
 log-probabilities at collection and at update come from the same function.
 

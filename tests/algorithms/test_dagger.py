@@ -10,6 +10,7 @@ from igrl_edu.envs.experts import GaussianExpert, lane_experts
 from igrl_edu.experiments.driving import evaluate_lane_policy
 from igrl_edu.experiments.lane_task import LANE_ENV_KWARGS, expert_demonstrations, one_env_per_start
 from igrl_edu.policies import make_policy
+from igrl_edu.seeding import reset_seeds
 
 from .conftest import TINY, mlp
 
@@ -83,9 +84,9 @@ def test_labels_are_the_experts_at_the_states_the_learner_visited():
         result = dagger.train(venv, steering_expert, cfg, initial=learner, quiet=True)
     data = seen[-1]
     assert len(data) == 200 and result.history[1]["expert_share"] == 0.0
-    # the states: those the learner visits driving alone from the round's resets (seed + 1 * N + j)
+    # the states: those the learner visits driving alone from the round's resets (round 1's starts of seed 3)
     runner = Runner(venv)
-    runner.reset(seed=3 + 4)
+    runner.reset(seed=reset_seeds(3, "env_resets", 4, 1))
     states = StateRecorder()
     runner.run(PolicyActor(learner, deterministic=True), states, n_steps=50)
     assert torch.allclose(data.obs, states.states())

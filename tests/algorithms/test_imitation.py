@@ -74,11 +74,13 @@ def test_several_envs_give_contiguous_episodes():
     demos = imitation.collect_demonstrations("igrl_edu/FakeCarla-v0", GaussianExpert(seed=0), 60, seed=3, num_envs=3,
                                              env_kwargs=dict(image_shape=(1, 4, 5), max_episode_steps=100))
     assert len(demos) == 60 and demos.source["num_envs"] == 3 and demos.source["pairs"] == 60
-    # env i's 20 pairs are together: its first image is the one a reset with seed 3 + i draws
+    # env i's 20 pairs are together: its first image is the one a reset with its demonstration seed draws
     import gymnasium as gym
 
+    from igrl_edu.seeding import reset_seeds
+
     env = gym.make("igrl_edu/FakeCarla-v0", image_shape=(1, 4, 5))
-    first_of_env1, _ = env.reset(seed=4)
+    first_of_env1, _ = env.reset(seed=reset_seeds(3, "demonstrations", 3)[1])
     assert np.array_equal(demos.obs[20].numpy(), first_of_env1)
 
 
