@@ -81,7 +81,7 @@ PARTS = {
     ("-", "backward"): [(torch.Tensor, "backward")],
     ("-", "optimizer (zero_grad, clip, Adam)"): [
         (torch.optim.Adam, "step"), (torch.optim.Optimizer, "zero_grad"), (torch.nn.utils, "clip_grad_norm_"),
-        (ppo, "clip_grad_norm")],
+        (ppo, "clip_grad_norm"), (ppo, "clip_gradients")],
 }
 COLLECTION_PARTS = ["env step", "policy and value forward", "distribution, sample, log-prob",
                     "bookkeeping (runner, buffer)"]

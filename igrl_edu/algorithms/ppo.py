@@ -236,7 +236,7 @@ def clip_gradients(policy_params: list, value_params: list, max_norm: float, mod
     """Clip the gradients in place; return (||g_pi||, ||g_V||, c_pi, c_V), the norms before clipping and the factors.
 
     "separate": g_pi <- c_pi g_pi with c_pi = min(1, max_norm / ||g_pi||), and the same for V on its own.
-    "global": both <- c g with c = min(1, max_norm / sqrt(||g_pi||^2 + ||g_V||^2)) (``clip_grad_norm`` of all).
+    "global": both <- c g with c = min(1, max_norm / sqrt(||g_pi||^2 + ||g_V||^2)) (``torch.nn.utils.clip_grad_norm_`` of all).
 
     Why separate: the value loss grows with the square of the returns' scale, the policy loss does
     not (its advantages are normalised). With one global norm a large return scale (IBRL's eq. (6)
@@ -253,22 +253,6 @@ def clip_gradients(policy_params: list, value_params: list, max_norm: float, mod
         if grads:
             torch._foreach_mul_(grads, c)
     return norm_pi, norm_v, c_pi, c_v
-
-
-@torch.no_grad()
-def clip_grad_norm(params: list, max_norm: float) -> None:
-    """Scale the gradients so that their global norm is at most ``max_norm``, in place.
-
-    g <- g * min(1, max_norm / (||g|| + 1e-6)), ||g|| the norm of all gradients as one vector.
-    The arithmetic of ``torch.nn.utils.clip_grad_norm_(params, max_norm, foreach=True)`` (the
-    norm of the per-tensor norms), without its argument handling, which costs more than the
-    arithmetic for small networks. Parameters without a gradient are skipped.
-    """
-    grads = [p.grad for p in params if p.grad is not None]
-    if not grads:
-        return
-    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
-    torch._foreach_mul_(grads, torch.clamp(max_norm / (total + 1e-6), max=1.0))
 
 
 def train(

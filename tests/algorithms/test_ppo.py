@@ -311,19 +311,28 @@ def test_a_saved_run_holds_what_resuming_needs(tmp_path):
 # --------------------------------------------------------------------------------------------
 
 
-def test_clip_grad_norm_equals_torchs_bit_for_bit():
+def test_clip_gradients_equals_torchs_clip_grad_norm():
+    # "separate": torch's clip_grad_norm_ of each network's parameters on its own, bit for bit;
+    # "global": torch's of all of them together, to rounding (the total norm is summed in another order)
     torch.manual_seed(0)
     shapes = [(64, 3), (64,), (64, 64), (3,), (1, 64)]
-    for max_norm in (0.5, 1e3):  # clipped, and left as it is
-        grads = [5 * torch.randn(s) for s in shapes]
-        ours = [torch.zeros(s, requires_grad=True) for s in shapes]
-        ref = [torch.zeros(s, requires_grad=True) for s in shapes]
-        for p, q, g in zip(ours, ref, grads):
-            p.grad, q.grad = g.clone(), g.clone()
-        frozen = torch.zeros(2, requires_grad=True)  # no gradient: skipped, as torch skips it
-        ppo.clip_grad_norm(ours + [frozen], max_norm)
-        torch.nn.utils.clip_grad_norm_(ref, max_norm, foreach=True)
-        assert all(torch.equal(p.grad, q.grad) for p, q in zip(ours, ref)) and frozen.grad is None
+    for mode in ("separate", "global"):
+        for max_norm in (0.5, 1e3):  # clipped, and left as it is
+            grads = [5 * torch.randn(s) for s in shapes]
+            ours = [torch.zeros(s, requires_grad=True) for s in shapes]
+            ref = [torch.zeros(s, requires_grad=True) for s in shapes]
+            for p, q, g in zip(ours, ref, grads):
+                p.grad, q.grad = g.clone(), g.clone()
+            frozen = torch.zeros(2, requires_grad=True)  # no gradient: skipped, as torch skips it
+            ppo.clip_gradients(ours[:2] + [frozen], ours[2:], max_norm, mode)
+            if mode == "separate":
+                torch.nn.utils.clip_grad_norm_(ref[:2], max_norm, foreach=True)
+                torch.nn.utils.clip_grad_norm_(ref[2:], max_norm, foreach=True)
+                assert all(torch.equal(p.grad, q.grad) for p, q in zip(ours, ref))
+            else:
+                torch.nn.utils.clip_grad_norm_(ref, max_norm, foreach=True)
+                assert all(torch.allclose(p.grad, q.grad, rtol=1e-6, atol=0) for p, q in zip(ours, ref))
+            assert frozen.grad is None
 
 
 def test_minibatches_are_the_indexed_minibatches():
