@@ -32,6 +32,7 @@ from gymnasium.vector.utils import batch_space
 from igrl_edu.envs import CAR_WORLD_ID, CAR_WORLD_MAX_STEPS
 from igrl_edu.envs.camera import DashboardCameraConfig
 from igrl_edu.envs.car_fleet import CarFleet
+from igrl_edu.envs.car_view import CarView
 from igrl_edu.envs.car_physics import CarParams
 from igrl_edu.envs.car_world import INITIAL_SPEED_RANGE, STATE_KEYS, CarWorldEnv, progress
 from igrl_edu.envs.common import ACTION_HIGH, ACTION_LOW, check_state_dict, generator_from_state, generator_state
@@ -108,9 +109,16 @@ class CarWorldVectorEnv(VectorEnv):
     - ``max_episode_steps``: the time limit in steps (``gym.make_vec`` passes the registered 200).
     - ``render_mode``: ``None`` or ``"rgb_array"`` (``render()`` returns a tuple with one frame
       per car); the single env's ``"human"`` window is not offered for several cars.
-    - ``observation``, ``reward``, ``spawn_points``, ``target_speed``, ``car_params``, ``road``,
-      ``image_shape``, ``camera_config``: as for the single env, the same for every car and
-      checked the same way.
+    - ``spawn_points``: as for the single env (the same for every car), or one such sequence
+      per car (``[(0,), (6,)]``: car 0 always starts at spawn point 0, car 1 at 6).
+    - ``observation``, ``reward``, ``target_speed``, ``car_params``, ``road``, ``image_shape``,
+      ``camera_config``: as for the single env, the same for every car and checked the same way.
+
+    ## Each car as a single env
+
+    ``cars`` holds one :class:`~igrl_edu.envs.car_view.CarView` per car: the attributes a
+    ``CarWorldEnv``'s ``unwrapped`` offers to an expert (``car.position``, ``car.speed``,
+    ``road_index``, ``episode_steps``, ...) and the car's snapshot, read from the fleet.
 
     ## Version History
 
@@ -141,18 +149,25 @@ class CarWorldVectorEnv(VectorEnv):
         if render_mode == "human":
             raise ValueError("render_mode='human' (a window) is for one car; a vector env offers None or "
                              "'rgb_array' (render() returns one frame per car)")
+        n = int(num_envs)
+        per_car = _per_car(spawn_points)
+        if per_car and len(spawn_points) != n:
+            raise ValueError(f"spawn_points must be one set of spawn indices for every car, or one set per car "
+                             f"({n}); got {len(spawn_points)} sets")
         # One single env checks every argument as gym.make's would, and lends its road, spaces,
         # observer and car parameters: the cars are its copies.
         single = CarWorldEnv(observation=observation, reward=reward, render_mode=render_mode,
-                             spawn_points=spawn_points, target_speed=target_speed, car_params=car_params,
-                             road=road, image_shape=image_shape, camera_config=camera_config)
-        self.num_envs = n = int(num_envs)
+                             spawn_points=None if per_car else spawn_points, target_speed=target_speed,
+                             car_params=car_params, road=road, image_shape=image_shape, camera_config=camera_config)
+        self.num_envs = n
         self.max_episode_steps = int(max_episode_steps)
         self.observation_mode, self.reward_mode = observation, reward
         self.render_mode = render_mode
         self.target_speed = single.target_speed
         self.road = single.road
-        self.spawn_choices = single.spawn_choices
+        #: Per car, the spawn points its resets draw from (checked as the single env checks them).
+        self.spawn_choices = ([single.road.check_spawn_points(p) for p in spawn_points] if per_car
+                              else [single.spawn_choices] * n)
         self.metadata = {**self.metadata, "render_fps": single.metadata["render_fps"]}
         self.single_observation_space = single.observation_space
         self.single_action_space = single.action_space
@@ -166,8 +181,8 @@ class CarWorldVectorEnv(VectorEnv):
         self._half_width = self.road.half_width
         self._every = np.arange(n)
         # Per car, what the single env keeps under the same names (plain Python lists).
-        self.spawn_index = [self.spawn_choices[0]] * n
-        self.road_index = [self.road.spawn_indices[self.spawn_choices[0]]] * n
+        self.spawn_index = [choices[0] for choices in self.spawn_choices]
+        self.road_index = [self.road.spawn_indices[k] for k in self.spawn_index]
         self._s = [0.0] * n  # m, where each car was on the lap at its last step
         self.distance = [0.0] * n  # m since reset
         self._offset = [0.0] * n
@@ -178,6 +193,9 @@ class CarWorldVectorEnv(VectorEnv):
         self._seeds = [None] * n
         self.episode_steps = np.zeros(n, dtype=np.int64)
         self._obs = np.zeros(self.observation_space.shape, dtype=self.single_observation_space.dtype)
+        self._final_poses = {}  # car -> (x, y, angle) where its episode ended at the last step
+        #: One :class:`CarView` per car: each car as a single env shows it (for experts).
+        self.cars = [CarView(self, i) for i in range(n)]
 
     # ------------------------------------------------------------------ randomness
     @property
@@ -271,10 +289,12 @@ class CarWorldVectorEnv(VectorEnv):
         truncated = self.episode_steps >= self.max_episode_steps  # the registered TimeLimit
         obs = self._observer.many(cars)
         ended = terminated | truncated
+        self._final_poses = {}
         if not ended.any():
             groups = [(every, info)]
         else:  # SAME_STEP autoreset: the finished episodes' last obs and info, then the new ones
             done, live = np.flatnonzero(ended), np.flatnonzero(~ended)
+            self._final_poses = {i: (cars[i].x, cars[i].y, cars[i].yaw) for i in done.tolist()}
             finished = {"final_obs": objects([obs[i].copy() for i in done.tolist()]),
                         "final_info": _rows(info, done)}
             obs[done], reset_info = self._reset_cars(done, [None] * len(done))
@@ -306,10 +326,11 @@ class CarWorldVectorEnv(VectorEnv):
         Returns:
             (obs, info): their first observations, and their reset infos as columns.
         """
-        road, choices = self.road, self.spawn_choices
+        road = self.road
         for i, k in zip(cars.tolist(), spawn):
             rng = self._generator(i)
             if k is None:
+                choices = self.spawn_choices[i]
                 k = choices[int(rng.integers(len(choices)))]
             speed = float(rng.uniform(*INITIAL_SPEED_RANGE))
             x, y, yaw = road.spawn_points[k]
@@ -355,7 +376,23 @@ class CarWorldVectorEnv(VectorEnv):
     # ------------------------------------------------------------------ snapshots
     def get_state(self) -> list:
         """One snapshot per car, each what ``CarWorldEnv.get_state()`` returns (plain Python values)."""
-        return [{
+        return [self.car_state(i) for i in range(self.num_envs)]
+
+    def set_state(self, states: list) -> None:
+        """Continue exactly from :meth:`get_state` (or one ``CarWorldEnv.get_state()`` per car)."""
+        n = self.num_envs
+        if not isinstance(states, (list, tuple)) or len(states) != n:
+            got = len(states) if isinstance(states, (list, tuple)) else type(states).__name__
+            raise ValueError(f"states must be a list of {n} snapshots (one per car, from get_state()); got {got}")
+        for state in states:
+            check_state_dict(state, CAR_WORLD_ID, STATE_KEYS)
+        for i, state in enumerate(states):
+            self._restore(i, state)
+        self._observe_restored(self._every)
+
+    def car_state(self, i: int) -> dict:
+        """Car ``i``'s snapshot, what ``CarWorldEnv.get_state()`` returns."""
+        return {
             "env": CAR_WORLD_ID,
             "car": self.fleet.get_state(i),
             "episode_steps": int(self.episode_steps[i]),
@@ -368,33 +405,36 @@ class CarWorldVectorEnv(VectorEnv):
             "reset_done": self._reset_done[i],
             "np_random": generator_state(self._generator(i), self._seeds[i]),
             "trail": [list(p) for p in self._trails[i]],
-        } for i in range(self.num_envs)]
+        }
 
-    def set_state(self, states: list) -> None:
-        """Continue exactly from :meth:`get_state` (or one ``CarWorldEnv.get_state()`` per car)."""
-        n = self.num_envs
-        if not isinstance(states, (list, tuple)) or len(states) != n:
-            got = len(states) if isinstance(states, (list, tuple)) else type(states).__name__
-            raise ValueError(f"states must be a list of {n} snapshots (one per car, from get_state()); got {got}")
-        for state in states:
-            check_state_dict(state, CAR_WORLD_ID, STATE_KEYS)
-        for i, state in enumerate(states):
-            self.fleet.set_state(i, state["car"])
-            self.episode_steps[i] = int(state["episode_steps"])
-            self.distance[i] = float(state["distance"])
-            self.road_index[i] = int(state["road_index"])
-            self._s[i] = float(state["arc_length"])
-            self._offset[i] = float(state["offset"])
-            self._road_heading[i] = float(state["road_heading"])
-            self.spawn_index[i] = int(state["spawn_index"])
-            self._reset_done[i] = bool(state["reset_done"])
-            self._generators[i], self._seeds[i] = generator_from_state(state["np_random"])
-            self._trails[i] = [tuple(p) for p in state["trail"]]
-        # The observation of the restored state (a later reset with a mask returns it for the cars
-        # it leaves alone): what the last step returned, from the same numbers.
-        self._obs = self._observer.many([
+    def set_car_state(self, i: int, state: dict) -> None:
+        """Continue car ``i`` from :meth:`car_state` (or a ``CarWorldEnv.get_state()``); the others go on as they were."""
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < self.num_envs:
+            raise ValueError(f"car must be an index in 0..{self.num_envs - 1}; got {i!r}")
+        check_state_dict(state, CAR_WORLD_ID, STATE_KEYS)
+        self._restore(int(i), state)
+        self._observe_restored(np.array([int(i)]))
+
+    def _restore(self, i: int, state: dict) -> None:
+        self.fleet.set_state(i, state["car"])
+        self.episode_steps[i] = int(state["episode_steps"])
+        self.distance[i] = float(state["distance"])
+        self.road_index[i] = int(state["road_index"])
+        self._s[i] = float(state["arc_length"])
+        self._offset[i] = float(state["offset"])
+        self._road_heading[i] = float(state["road_heading"])
+        self.spawn_index[i] = int(state["spawn_index"])
+        self._reset_done[i] = bool(state["reset_done"])
+        self._generators[i], self._seeds[i] = generator_from_state(state["np_random"])
+        self._trails[i] = [tuple(p) for p in state["trail"]]
+
+    def _observe_restored(self, cars: np.ndarray) -> None:
+        """The observations of restored cars (a later reset with a mask returns them for the cars it
+        leaves alone): what the last step returned, from the same numbers."""
+        rows = self.fleet.motion_rows()
+        self._obs[cars] = self._observer.many([
             CarState(x, y, angle, vx, vy, w, math.hypot(vx, vy), self.road_index[i], self._offset[i],
-                     self._road_heading[i]) for i, (angle, x, y, vx, vy, w) in enumerate(self.fleet.motion_rows())])
+                     self._road_heading[i]) for i in cars.tolist() for angle, x, y, vx, vy, w in (rows[i],)])
 
     # ------------------------------------------------------------------ rendering
     def render(self):
@@ -403,6 +443,20 @@ class CarWorldVectorEnv(VectorEnv):
             return None
         frame = self._renderer.frame_at
         return tuple(frame(x, y, angle) for angle, x, y, *_ in self.fleet.motion_rows())
+
+    def final_frames(self) -> dict:
+        """The ``rgb_array`` frames of the cars whose episodes ended at the last step, as they were
+        before their autoreset (what a single env's ``render()`` gave after that step): {car: frame}."""
+        if self.render_mode is None:
+            return {}
+        frame = self._renderer.frame_at
+        return {i: frame(x, y, angle) for i, (x, y, angle) in self._final_poses.items()}
+
+
+def _per_car(spawn_points) -> bool:
+    """Whether ``spawn_points`` holds one set of spawn indices per car (a sequence of sequences)."""
+    return (isinstance(spawn_points, (list, tuple)) and len(spawn_points) > 0
+            and all(isinstance(p, (list, tuple, np.ndarray)) for p in spawn_points))
 
 
 def _rows(columns: dict, rows: np.ndarray) -> dict:

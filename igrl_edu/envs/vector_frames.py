@@ -16,8 +16,6 @@ from gymnasium.vector.utils import batch_space
 
 from igrl_edu.envs.vector_info import objects
 
-#: Keys of one car's snapshot in :meth:`VectorCameraFrames.get_state`.
-FRAME_STATE_KEYS = ("frames", "env")
 
 
 class VectorCameraFrames(VectorWrapper):
@@ -29,8 +27,9 @@ class VectorCameraFrames(VectorWrapper):
             observation="camera")``).
         k: frames per observation (>= 1).
 
-    ``get_state()`` / ``set_state()`` (when the env has them) hold each car's stack beside the
-    env's own snapshot, so that a restored run continues bit for bit.
+    ``get_state()`` / ``set_state()`` hold the stacks (``{"frames": (N, k C, H, W) array}``); the
+    world's snapshot is the env's (``env.unwrapped.get_state()``): a run's checkpoint saves both,
+    so that a restored run continues bit for bit.
     """
 
     def __init__(self, env: VectorEnv, k: int = 2):
@@ -80,25 +79,18 @@ class VectorCameraFrames(VectorWrapper):
         return stack.copy(), rewards, terminated, truncated, info
 
     # ------------------------------------------------------------------ snapshots
-    def get_state(self) -> list:
-        """Per car: ``{"frames": its stack as nested lists, "env": the env's snapshot of it}``."""
-        inner = self.env.get_state()
-        return [{"frames": self._stack[i].tolist(), "env": state} for i, state in enumerate(inner)]
+    def get_state(self) -> dict:
+        """Every car's stack: ``{"frames": (N, k C, H, W) array}``."""
+        return {"frames": self._stack.copy()}
 
-    def set_state(self, states: list) -> None:
-        """Continue exactly from :meth:`get_state`."""
-        n = self.num_envs
-        if not isinstance(states, (list, tuple)) or len(states) != n:
-            got = len(states) if isinstance(states, (list, tuple)) else type(states).__name__
-            raise ValueError(f"states must be a list of {n} snapshots (one per car, from get_state()); got {got}")
-        stacks = []
-        for state in states:
-            if not isinstance(state, dict) or set(state) != set(FRAME_STATE_KEYS):
-                got = sorted(state) if isinstance(state, dict) else type(state).__name__
-                raise ValueError(f"each snapshot must be a dict with keys {FRAME_STATE_KEYS}; got {got}")
-            frames = np.asarray(state["frames"], dtype=self._stack.dtype)
-            if frames.shape != self._stack.shape[1:]:
-                raise ValueError(f"a snapshot's frames must have shape {self._stack.shape[1:]}; got {frames.shape}")
-            stacks.append(frames)
-        self.env.set_state([state["env"] for state in states])
-        self._stack[:] = stacks
+    def set_state(self, state: dict) -> None:
+        """Put back the stacks of :meth:`get_state`."""
+        if not isinstance(state, dict) or set(state) != {"frames"}:
+            got = sorted(state) if isinstance(state, dict) else type(state).__name__
+            raise ValueError(f"VectorCameraFrames.set_state needs a dict with the key 'frames' (from get_state()); "
+                             f"got {got}")
+        frames = np.asarray(state["frames"], dtype=self._stack.dtype)
+        if frames.shape != self._stack.shape:
+            raise ValueError(f"VectorCameraFrames.set_state: frames must have shape {self._stack.shape}; "
+                             f"got {frames.shape}")
+        self._stack[:] = frames

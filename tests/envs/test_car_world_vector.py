@@ -19,9 +19,31 @@ import igrl_edu  # noqa: F401
 from igrl_edu.envs import CAR_WORLD_ID
 from igrl_edu.envs.camera import DashboardCameraConfig
 from igrl_edu.envs.car_world_vector import CarWorldVectorEnv
-from tests.envs.test_vector import assert_same
+from igrl_edu.envs.experts import LaneExpert
+from igrl_edu.envs.wrappers import FrameInInfo, VectorFrameInInfo
 
 SMALL_IMAGE = (3, 12, 24)
+
+
+def assert_same(a, b, where="step"):
+    """Equal values, types, dtypes, shapes and key order, recursively."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and list(a) == list(b), (where, list(a), list(b))
+        for k in a:
+            assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, (tuple, list)):
+        assert type(a) is type(b) and len(a) == len(b), where
+        for x, y in zip(a, b):
+            assert_same(x, y, where)
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape, (where, a, b)
+        if a.dtype == object:
+            for x, y in zip(a, b):
+                assert_same(x, y, where)
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=where)
+    else:
+        assert type(a) is type(b) and (a == b or (a != a and b != b)), (where, a, b)
 
 
 def native(n, **kwargs):
@@ -151,6 +173,86 @@ def test_snapshots_round_trip_and_cross_with_single_envs(kwargs):
     crossed.set_state([env.unwrapped.get_state() for env in ref.envs])
     for t, a in enumerate(actions[20:]):
         assert_same(crossed.step(a), ref.step(a), f"from single envs' snapshots, step {t}")
+
+
+def test_spawn_points_per_car_equal_single_envs_with_one_spawn_point_each():
+    starts = [3, 0, 9]
+    kwargs = {"observation": "lane", "reward": "lane", "max_episode_steps": 30}
+    ours = native(3, spawn_points=[(k,) for k in starts], **kwargs)
+    ref = SyncVectorEnv([lambda k=k: gym.make(CAR_WORLD_ID, spawn_points=(k,), **kwargs) for k in starts],
+                        autoreset_mode=AutoresetMode.SAME_STEP)
+    assert ours.spawn_choices == [(3,), (0,), (9,)]
+    terminations, truncations = lockstep(ours, ref, random_actions(70, 3, seed=7), seed=[4, 5, 6])
+    assert terminations > 0 and truncations > 0  # every reset restarted at the car's own spawn point
+    with pytest.raises(ValueError, match="one set per car"):
+        CarWorldVectorEnv(num_envs=2, spawn_points=[(0,), (1,), (2,)])
+    with pytest.raises(ValueError, match="spawn_points"):
+        CarWorldVectorEnv(num_envs=2, spawn_points=[(0,), (12,)])
+
+
+def test_each_car_shows_what_its_single_env_shows():
+    kwargs = {"observation": "lane", "reward": "lane", "max_episode_steps": 30}
+    ours, ref = native(3, **kwargs), reference(3, **kwargs)
+    ours.reset(seed=2)
+    ref.reset(seed=2)
+    experts = [LaneExpert() for _ in range(3)], [LaneExpert() for _ in range(3)]
+    noise = np.random.default_rng(0).normal(0.0, 0.4, size=(60, 3, 3)).astype(np.float32)
+    for t in range(60):
+        views, singles = ours.cars, [env.unwrapped for env in ref.envs]
+        for view, single in zip(views, singles):
+            assert view.unwrapped is view
+            for name in ("road_index", "episode_steps", "distance", "spawn_index", "target_speed"):
+                assert getattr(view, name) == getattr(single, name), (t, name)
+            for name in ("position", "yaw", "velocity", "speed", "forward_velocity", "lateral_velocity", "yaw_rate",
+                         "time", "steer", "wheel_angle"):
+                assert getattr(view.car, name) == getattr(single.car, name), (t, name)
+            assert view.car.body.angle == single.car.body.angle and view.car.corners() == single.car.corners()
+            assert view.get_state() == single.get_state()
+        got = np.stack([e.act(v) for e, v in zip(experts[0], views)])
+        want = np.stack([e.act(s) for e, s in zip(experts[1], singles)])
+        np.testing.assert_array_equal(got, want, err_msg=f"the expert's action at step {t}")
+        assert_same(ours.step(got + noise[t]), ref.step(want + noise[t]), f"step {t}")  # noise: off the road too
+
+
+def test_one_car_is_restored_alone():
+    kwargs = {"observation": "camera", "reward": "lane", "image_shape": SMALL_IMAGE, "max_episode_steps": 25}
+    ours, ref = native(3, **kwargs), reference(3, **kwargs)
+    actions = random_actions(30, 3, seed=3)
+    lockstep(ours, ref, actions[:8], seed=1)
+    snapshot, elapsed = ref.envs[0].unwrapped.get_state(), ref.envs[0]._elapsed_steps  # the time limit's own count
+    for a in actions[8:14]:
+        ours.step(a)
+        ref.step(a)
+    ours.cars[2].set_state(snapshot)  # car 2 goes back to car 0's state of six steps ago
+    ref.envs[2].unwrapped.set_state(snapshot)
+    ref.envs[2]._elapsed_steps = elapsed
+    assert ours.get_state() == [env.unwrapped.get_state() for env in ref.envs]
+    for t, a in enumerate(actions[14:]):
+        assert_same(ours.step(a), ref.step(a), f"step {t} after restoring car 2")
+    with pytest.raises(ValueError, match="car must be an index"):
+        ours.set_car_state(3, snapshot)
+
+
+def test_frames_in_info_equal_frame_in_info_of_single_envs():
+    kwargs = {"observation": "lane", "reward": "lane", "render_mode": "rgb_array", "max_episode_steps": 12}
+    ours = VectorFrameInInfo(native(3, **kwargs))
+    ref = SyncVectorEnv([lambda: FrameInInfo(gym.make(CAR_WORLD_ID, **kwargs)) for _ in range(3)],
+                        autoreset_mode=AutoresetMode.SAME_STEP)
+    got, want = ours.reset(seed=0), ref.reset(seed=0)
+    for key in ("frame", "_frame"):
+        assert_same(got[1][key], want[1][key], key)
+    ended = 0
+    for t, a in enumerate(random_actions(30, 3, seed=2)):
+        got, want = ours.step(a), ref.step(a)
+        for key in ("frame", "_frame"):
+            assert_same(got[4][key], want[4][key], f"step {t}: {key}")
+        if "final_info" in want[4]:
+            ended += 1
+            for key in ("frame", "_frame"):
+                assert_same(got[4]["final_info"][key], want[4]["final_info"][key], f"step {t}: final {key}")
+    assert ended > 0
+    with pytest.raises(ValueError, match="rgb_array"):
+        VectorFrameInInfo(native(2))
 
 
 def test_render_gives_one_frame_per_car():

@@ -10,8 +10,7 @@ import igrl_edu  # noqa: F401
 from igrl_edu.envs import CAR_WORLD_ID
 from igrl_edu.envs.vector_frames import VectorCameraFrames
 from igrl_edu.envs.wrappers import CameraFrames
-from tests.envs.test_car_world_vector import native, random_actions
-from tests.envs.test_vector import assert_same
+from tests.envs.test_car_world_vector import assert_same, native, random_actions
 
 KWARGS = {"observation": "camera", "reward": "lane", "image_shape": (3, 12, 24), "max_episode_steps": 26}
 
@@ -49,12 +48,36 @@ def test_snapshots_hold_the_stacks():
     ours.reset(seed=0)
     for a in actions[:15]:
         ours.step(a)
-    snapshot = json.loads(json.dumps(ours.get_state()))
+    world = json.loads(json.dumps(ours.unwrapped.get_state()))  # the cars, and beside them the stacks
+    stacks = ours.get_state()
+    assert set(stacks) == {"frames"} and stacks["frames"].shape == ours.observation_space.shape
     later = [ours.step(a) for a in actions[15:]]
     again, _ = pair(3, 2)
-    again.set_state(snapshot)
+    again.reset(seed=5)
+    again.unwrapped.set_state(world)
+    again.set_state(stacks)
     for t, (a, want) in enumerate(zip(actions[15:], later)):
         assert_same(again.step(a), want, f"restored, step {t}")
+
+
+def test_camera_frames_snapshot_their_stack():
+    kwargs = {**KWARGS, "max_episode_steps": 200}
+    env = CameraFrames(gym.make(CAR_WORLD_ID, **kwargs), 3)
+    assert env.get_state() == {"frames": None}  # before the first reset
+    env.reset(seed=2)
+    a = np.array([0.2, 0.0, 0.7], dtype=np.float32)
+    for _ in range(4):
+        env.step(a)
+    world, stack = env.unwrapped.get_state(), env.get_state()
+    want = [env.step(a) for _ in range(3)]
+    again = CameraFrames(gym.make(CAR_WORLD_ID, **kwargs), 3)
+    again.reset(seed=0)
+    again.unwrapped.set_state(world)
+    again.set_state(stack)
+    for t, w in enumerate(want):
+        np.testing.assert_array_equal(again.step(a)[0], w[0], err_msg=f"step {t}")
+    with pytest.raises(ValueError, match="shape"):
+        again.set_state({"frames": np.zeros((3, 2, 2))})
 
 
 def test_bad_input():
@@ -66,8 +89,7 @@ def test_bad_input():
         VectorCameraFrames(gym.make_vec(CAR_WORLD_ID, 2, vectorization_mode="sync", **KWARGS))
     ours, _ = pair(2, 2)
     ours.reset(seed=0)
-    state = ours.get_state()
     with pytest.raises(ValueError, match="shape"):
-        ours.set_state([{**state[0], "frames": [[0.0]]}, state[1]])
-    with pytest.raises(ValueError, match="keys"):
-        ours.set_state([state[0]["env"], state[1]["env"]])
+        ours.set_state({"frames": [[0.0]]})
+    with pytest.raises(ValueError, match="'frames'"):
+        ours.set_state(ours.unwrapped.get_state())
