@@ -43,11 +43,6 @@ import igrl_edu  # noqa: E402,F401
 from igrl_edu.algorithms import ppo, rollout, runner  # noqa: E402
 from igrl_edu.policies import gaussian  # noqa: E402
 
-try:  # the leaner vector env (igrl_edu.envs.vector) is newer than some versions this profiles
-    from igrl_edu.envs import vector  # noqa: E402
-except ImportError:  # pragma: no cover - older versions
-    vector = None
-
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from ppo_vs_sb3 import SETTINGS  # noqa: E402
 
@@ -57,12 +52,24 @@ from igrl_edu.experiments import paper_fake_carla  # noqa: E402
 FAKE_CARLA_QUICK = "FakeCarla-quick"  # the Fake CARLA quick preset's PPO run (3x11x25 images, small CNN, 10 envs)
 DEFAULT_EPOCHS = {"igrl_edu/CarWorld-v0": 10, "Pendulum-v1": 3, FAKE_CARLA_QUICK: 5}
 
+def _optional(module: str, owner: str, name: str) -> list:
+    """[(class, method)] where this version of the code has the module and the class, else []."""
+    import importlib
+
+    try:
+        return [(getattr(importlib.import_module(module), owner), name)]
+    except (ImportError, AttributeError):
+        return []
+
+
 #: (part during collection, part during the update) -> the functions timed as that part. A
 #: function that this version of the code does not have is skipped, so that the same table
 #: profiles older versions too.
 PARTS = {
     ("env step", "env step"): [(gym.vector.SyncVectorEnv, "step"),
-                                   (vector and vector.SameStepSyncVectorEnv, "step")],
+                               *_optional("igrl_edu.envs.vector", "SameStepSyncVectorEnv", "step"),
+                               *_optional("igrl_edu.envs.car_world_vector", "CarWorldVectorEnv", "step"),
+                               *_optional("igrl_edu.envs.vector_frames", "VectorCameraFrames", "step")],
     ("bookkeeping (runner, buffer)", "Python overhead of update"): [
         (rollout.RolloutBuffer, "collect"), (runner.Runner, "run"), (runner.Runner, "policy_input"),
         (rollout.RolloutBuffer, "add")],

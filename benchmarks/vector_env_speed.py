@@ -7,9 +7,9 @@
     OMP_NUM_THREADS=1 python benchmarks/vector_env_speed.py --ppo            # PPO on either vector env
 
 For each task, on the same random actions:
-- "sync": ``SameStepSyncVectorEnv`` of ``gym.make`` envs, as ``runner.make_vector_env`` builds
-  it (each env wrapped in ``CameraFrames`` for the from-pixels task), the vector env the
-  trainers step;
+- "sync": gymnasium's ``SyncVectorEnv(autoreset_mode=SAME_STEP)`` of ``gym.make`` envs (each
+  wrapped in ``CameraFrames`` for the from-pixels task), the vector env the trainers stepped
+  before the native one (``make_vector_env`` builds it for every other id);
 - "native": ``gym.make_vec(..., vectorization_mode="vector_entry_point")``, the
   ``CarWorldVectorEnv`` (with ``VectorCameraFrames`` for the from-pixels task).
 The two loops alternate, ``--repeats`` times, so that a burst of other load hits both alike; each
@@ -27,7 +27,7 @@ first that all three move the cars bit for bit alike.
 ``--ppo`` trains PPO (``ppo.train``, which takes a SAME_STEP vector env as ``env``) on either
 vector env and checks that the histories and weights are the same bit for bit: on CarWorld with
 ``ppo_vs_sb3.py``'s settings (4 cars, "state", the paper reward) and on the from-pixels task
-with the quick preset's PPO (8 cars, 2 stacked 3x16x32 camera frames, the small CNN; the sync
+with the quick preset's PPO (8 cars, 2 stacked 3x16x32 camera frames, the small CNN; the native
 side is ``pixels.training_env``). It prints the wall time per env step of each, alternating.
 """
 from __future__ import annotations
@@ -44,13 +44,12 @@ import time
 import gymnasium as gym
 import numpy as np
 import pymunk.batch
+from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 
 import igrl_edu  # noqa: F401
-from igrl_edu.algorithms.runner import make_vector_env
 from igrl_edu.envs import CAR_WORLD_ID, car_world, car_world_vector, observations
 from igrl_edu.envs.car_fleet import _READ_SUBSTEP, _SUBSTEP, _WRITE, CarFleet, held_command
 from igrl_edu.envs.car_physics import Car
-from igrl_edu.envs.vector import SameStepSyncVectorEnv
 from igrl_edu.envs.vector_frames import VectorCameraFrames
 from igrl_edu.envs.wrappers import CameraFrames
 
@@ -172,11 +171,11 @@ def ppo_runs(pairs: int = 3, epochs: int = 2) -> None:
     runs = {  # name -> (config, today's env, the native env)
         "CarWorld, ppo_vs_sb3 settings": (
             ppo.PPOConfig(epochs=epochs, steps_per_epoch=1000, num_envs=4, lr=1e-3),
-            lambda: CAR_WORLD_ID, lambda: make_native(4, {}, None)),
+            lambda: make_sync(4, {}, None), lambda: CAR_WORLD_ID),
         "from pixels, quick preset": (
             dataclasses.replace(pixels.ppo_config(quick, 0, "cpu"), epochs=epochs),
-            lambda: pixels.training_env(quick, quick.ppo.num_envs),
-            lambda: make_native(quick.ppo.num_envs, quick.env_kwargs, quick.frames)),
+            lambda: make_sync(quick.ppo.num_envs, quick.env_kwargs, quick.frames),
+            lambda: pixels.training_env(quick, quick.ppo.num_envs)),
     }
     print(f"PPO, {epochs} epochs per run, {pairs} alternating pairs, one torch thread; {load()}\n")
     print("| run | today's vector env (us per env step) | native (us per env step) | today's / native | same results |")
@@ -205,11 +204,13 @@ def _without_wall_time(history: list) -> str:
     return repr([{k: v for k, v in row.items() if k != "wall_time"} for row in history])
 
 
-def make_sync(num_envs: int, kwargs: dict, frames):
-    if frames is None:
-        return make_vector_env(CAR_WORLD_ID, num_envs, kwargs)
-    return SameStepSyncVectorEnv([lambda: CameraFrames(gym.make(CAR_WORLD_ID, **kwargs), frames)
-                                  for _ in range(num_envs)])
+def make_sync(num_envs: int, kwargs: dict, frames) -> VectorEnv:
+    """gymnasium's SyncVectorEnv of ``num_envs`` single envs (each in ``CameraFrames`` when ``frames``)."""
+    def make():
+        env = gym.make(CAR_WORLD_ID, **kwargs)
+        return env if frames is None else CameraFrames(env, frames)
+
+    return SyncVectorEnv([make for _ in range(num_envs)], autoreset_mode=AutoresetMode.SAME_STEP)
 
 
 def make_native(num_envs: int, kwargs: dict, frames):
@@ -266,13 +267,13 @@ PARTS = {
     "reward": [(car_world, "lane_reward"), (car_world, "paper_reward_with_terms"),
                (car_world_vector, "lane_reward"), (car_world_vector, "paper_reward_with_terms")],
     "frame stack": [(CameraFrames, "step"), (CameraFrames, "reset"), (VectorCameraFrames, "step")],
-    "info dicts and their merging": [(car_world.CarWorldEnv, "_info"), (SameStepSyncVectorEnv, "_add_info"),
+    "info dicts and their merging": [(car_world.CarWorldEnv, "_info"), (gym.vector.VectorEnv, "_add_info"),
                                      (car_world_vector.CarWorldVectorEnv, "_info"), (car_world_vector, "merge_infos")],
     "resets (autoreset)": [(car_world.CarWorldEnv, "reset"), (car_world_vector.CarWorldVectorEnv, "_reset_cars")],
     "wrappers and input checks": [(gym.wrappers.TimeLimit, "step"), (gym.wrappers.OrderEnforcing, "step"),
                                   (gym.wrappers.PassiveEnvChecker, "step"), (car_world, "check_and_clip_action"),
                                   (car_world_vector.CarWorldVectorEnv, "_check_actions")],
-    "the env's own step (the rest)": [(car_world.CarWorldEnv, "step"), (SameStepSyncVectorEnv, "step"),
+    "the env's own step (the rest)": [(car_world.CarWorldEnv, "step"), (SyncVectorEnv, "step"),
                                       (car_world_vector.CarWorldVectorEnv, "step")],
 }
 

@@ -1,15 +1,17 @@
 """What the trainers accept as an environment, and the checks that an env and a policy fit.
 
 Every trainer takes an ``EnvLike``: a registered gymnasium id (``"igrl_edu/CarWorld-v0"``), a
-``gym.Env`` or a gymnasium ``VectorEnv``. ``make_vector_env`` turns each into a synchronous
-vector env with ``AutoresetMode.SAME_STEP`` (the one loop, ``runner.Runner``, steps those), and
-refuses what would go wrong later with a message that says what was expected: an unknown id, a
-vector env with another autoreset mode, an env without a time limit. ``check_box_spaces`` and
-``check_policy_fits`` check the spaces against the trainers and a given policy.
+``gym.Env`` or a gymnasium ``VectorEnv``. ``make_vector_env`` turns each into a vector env with
+``AutoresetMode.SAME_STEP`` (the one loop, ``runner.Runner``, steps those): for the car world the
+native vector env, which steps its cars together (``CarWorldVectorEnv``, the same numbers as N
+single envs), for every other id gymnasium's ``SyncVectorEnv``. It refuses what would go wrong
+later with a message that says what was expected: an unknown id, a vector env with another
+autoreset mode, an env without a time limit. ``check_box_spaces`` and ``check_policy_fits``
+check the spaces against the trainers and a given policy; ``unwrapped_envs`` gives what an
+expert reads of each env.
 """
 from __future__ import annotations
 
-import copy
 import warnings
 from typing import Optional, Union
 
@@ -17,14 +19,17 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 
-from igrl_edu.envs.vector import SameStepSyncVectorEnv
+from igrl_edu.envs import CAR_WORLD_ID
 from igrl_edu.policies import GaussianPolicy
 
 EnvLike = Union[str, gym.Env, VectorEnv]
 
+#: The ids whose registered vector entry point steps all copies together in SAME_STEP mode.
+NATIVE_VECTOR_ENVS = (CAR_WORLD_ID,)
+
 
 def make_vector_env(env: EnvLike, num_envs: int = 1, env_kwargs: Optional[dict] = None) -> VectorEnv:
-    """A synchronous vector env with same-step autoreset, from an id, an env or a vector env.
+    """A vector env with same-step autoreset, from an id, an env or a vector env.
 
     Args:
         env: a registered gymnasium id (``"igrl_edu/CarWorld-v0"``, ``"Pendulum-v1"``, ...),
@@ -32,6 +37,11 @@ def make_vector_env(env: EnvLike, num_envs: int = 1, env_kwargs: Optional[dict] 
             with ``autoreset_mode=AutoresetMode.SAME_STEP`` and ``num_envs`` copies.
         num_envs: number of copies to step in lockstep.
         env_kwargs: keyword arguments for ``gym.make`` (ids only).
+
+    An id of ``NATIVE_VECTOR_ENVS`` gives its native vector env (``gym.make_vec(...,
+    vectorization_mode="vector_entry_point")``; the car world's, except for
+    ``render_mode="human"``, a window per car), any other id gymnasium's ``SyncVectorEnv`` of
+    ``gym.make`` copies (``gym.make_vec(..., vectorization_mode="sync")``).
     """
     if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
         raise ValueError(f"num_envs must be an integer >= 1; got {num_envs!r}")
@@ -43,12 +53,10 @@ def make_vector_env(env: EnvLike, num_envs: int = 1, env_kwargs: Optional[dict] 
             known = sorted(k for k in gym.registry if k.startswith("igrl_edu/"))
             raise ValueError(f"unknown environment id {env!r}; expected a registered gymnasium id such as {known}")
         kwargs = dict(env_kwargs or {})
-        # What gym.make_vec(env, num_envs, vectorization_mode="sync", vector_kwargs={"autoreset_mode":
-        # SAME_STEP}, **kwargs) makes, with gymnasium's SyncVectorEnv in its leaner SAME_STEP form.
-        venv = SameStepSyncVectorEnv([lambda: gym.make(env, **kwargs) for _ in range(num_envs)])
-        venv.spec = copy.deepcopy(gym.spec(env))
-        venv.spec.kwargs = {**venv.spec.kwargs, **kwargs, "num_envs": num_envs, "vectorization_mode": "sync"}
-        return venv
+        if env in NATIVE_VECTOR_ENVS and kwargs.get("render_mode") != "human":
+            return gym.make_vec(env, int(num_envs), vectorization_mode="vector_entry_point", **kwargs)
+        return gym.make_vec(env, int(num_envs), vectorization_mode="sync",
+                            vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kwargs)
     if isinstance(env, VectorEnv):
         mode = env.metadata.get("autoreset_mode")
         if mode != AutoresetMode.SAME_STEP:
@@ -102,7 +110,15 @@ def check_policy_fits(policy, venv: VectorEnv, what: str = "the policy") -> None
 
 
 def unwrapped_envs(venv: VectorEnv) -> list:
-    """The sub-environments of a synchronous vector env, unwrapped (for experts and recorders)."""
-    if not isinstance(venv, SyncVectorEnv):
-        raise ValueError(f"an expert reads each environment's state, which needs a SyncVectorEnv; got {type(venv).__name__}")
-    return [e.unwrapped for e in venv.envs]
+    """What an expert reads of each environment of ``venv`` (its wrappers looked through).
+
+    A ``SyncVectorEnv``'s sub-envs, unwrapped; the native vector car world's ``cars``: one
+    ``CarView`` per car, which shows what that car's single env's ``unwrapped`` would.
+    """
+    world = venv.unwrapped
+    if isinstance(getattr(world, "cars", None), list):
+        return world.cars
+    if isinstance(world, SyncVectorEnv):
+        return [e.unwrapped for e in world.envs]
+    raise ValueError(f"an expert reads each environment's state, which needs a SyncVectorEnv or the native vector car "
+                     f"world; got {type(world).__name__}")

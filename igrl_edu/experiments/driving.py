@@ -1,7 +1,8 @@
 """Driving the lane task and scoring a driver: trajectories, and the metrics of the lessons.
 
 Every drive goes through the package's one loop (``igrl_edu.algorithms.runner.Runner``): one
-car per (spawn point, seed), stepped side by side, recorded by an ``EpisodeRecorder``.
+car per (spawn point, seed), stepped together in the native vector car world, recorded by an
+``EpisodeRecorder``.
 
 Metrics of an evaluation (deterministic actions, one episode per spawn point and seed):
 
@@ -24,7 +25,7 @@ import numpy as np
 from igrl_edu.algorithms.runner import EpisodeRecorder, ExpertActor, PolicyActor, Runner
 from igrl_edu.envs import CAR_WORLD_MAX_STEPS
 from igrl_edu.envs.experts import LaneExpert, lane_experts
-from igrl_edu.envs.wrappers import FrameInInfo
+from igrl_edu.envs.wrappers import VectorFrameInInfo
 from igrl_edu.experiments.lane_task import ALL_SPAWNS, LANE_ENV_KWARGS, one_env_per_start, road_curvature_at
 from igrl_edu.policies import GaussianPolicy
 
@@ -32,7 +33,8 @@ from igrl_edu.policies import GaussianPolicy
 METRICS = {"success_rate": "", "mean_distance": "m", "reward_per_step": "", "mean_abs_offset": "m"}
 
 #: Something that drives: a policy (its deterministic mean action), the scripted expert, or a
-#: function ``(obs, env_unwrapped) -> action``.
+#: function ``(obs, env) -> action`` (``env``: the car as its single env's ``unwrapped`` shows it,
+#: a ``CarView`` of the native vector env).
 Controller = Union[GaussianPolicy, LaneExpert, Callable[[np.ndarray, gym.Env], np.ndarray]]
 
 #: What a drive records of the env's info after every step.
@@ -127,8 +129,8 @@ def drive_many(
         env_kwargs: ``gym.make`` keyword arguments; None = the lane task's.
         max_steps: the horizon; None = the registered 200 steps (20 s).
         record_frames: also keep the ``rgb_array`` frames (300 x 300 x 3 uint8 each).
-        wrapper: a ``gym.Wrapper`` class put around each car's env, as in training (e.g. one
-            that stacks camera frames); None = the plain env.
+        wrapper: a function put around the cars' vector env, as in training (e.g. one that
+            stacks camera frames, ``VectorCameraFrames``); None = the plain env.
     """
     spawn_indices, seeds = [int(k) for k in spawn_indices], [int(s) for s in seeds]
     if len(spawn_indices) != len(seeds) or not spawn_indices:
@@ -141,7 +143,7 @@ def drive_many(
         keys = keys + ("frame",)
     wrap = wrapper
     if record_frames:
-        wrap = FrameInInfo if wrapper is None else (lambda env: FrameInInfo(wrapper(env)))
+        wrap = VectorFrameInInfo if wrapper is None else (lambda venv: VectorFrameInInfo(wrapper(venv)))
     venv = one_env_per_start(spawn_indices, kwargs, horizon, wrapper=wrap)
     actor, obs_norm = controller_actor(controller, len(spawn_indices))
     was_training = isinstance(controller, GaussianPolicy) and controller.training
@@ -193,13 +195,13 @@ def drive(
     Args:
         env_kwargs: ``gym.make`` keyword arguments; None = the lane task's (``LANE_ENV_KWARGS``).
         controller: a ``GaussianPolicy`` (driven by its mean action), a ``LaneExpert`` or a
-            function ``(obs, env_unwrapped) -> action``.
+            function ``(obs, env) -> action`` (``env``: the car's ``CarView``).
         spawn_index: the start (0..11).
         seed: the reset seed (it draws the initial speed in [0, 2] m/s).
         max_steps: the horizon; None = the registered 200 steps (20 s). Longer horizons test
             whether a driver keeps going beyond what the demonstrations covered.
         record_frames: also keep the ``rgb_array`` frames (300 x 300 x 3 uint8 each).
-        wrapper: a ``gym.Wrapper`` class around the env (see :func:`drive_many`).
+        wrapper: a function put around the vector env (see :func:`drive_many`).
     """
     return drive_many(controller, [spawn_index], [seed], env_kwargs, max_steps, record_frames, wrapper)[0]
 

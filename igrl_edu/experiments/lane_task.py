@@ -14,8 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional, Sequence
 
+import gymnasium as gym
 import numpy as np
-from gymnasium.vector import SyncVectorEnv
+from gymnasium.vector import VectorEnv
 
 from igrl_edu.algorithms import imitation
 from igrl_edu.algorithms.imitation import Demonstrations, ImitationConfig
@@ -40,31 +41,27 @@ def lane_env_kwargs(spawn_points: Optional[Sequence[int]] = None, **extra) -> di
 
 
 def one_env_per_start(starts: Sequence[int], env_kwargs: Optional[dict] = None, max_steps: Optional[int] = None,
-                      wrapper=None) -> SyncVectorEnv:
-    """A vector env whose sub-env i always starts at spawn point ``starts[i]`` (resets included).
+                      wrapper=None) -> VectorEnv:
+    """A vector env whose car i always starts at spawn point ``starts[i]`` (resets included).
+
+    The native vector car world (``CarWorldVectorEnv``, one spawn point per car): the same
+    numbers as N single envs made with ``spawn_points=(starts[i],)``, stepped together.
 
     Args:
-        starts: a spawn index (0..11) per sub-env.
+        starts: a spawn index (0..11) per car.
         env_kwargs: ``gym.make`` keyword arguments (``LANE_ENV_KWARGS`` if None; its
             ``spawn_points`` is replaced).
         max_steps: the time limit (steps); None = the registered 200.
-        wrapper: a ``gym.Wrapper`` class put around each sub-env (e.g. one that records frames).
+        wrapper: a function put around the vector env (``VectorEnv -> VectorEnv``), e.g.
+            ``lambda venv: VectorCameraFrames(venv, 2)`` to stack camera frames.
     """
-    import gymnasium as gym
-    from gymnasium.vector import AutoresetMode
-
-    kwargs = dict(LANE_ENV_KWARGS if env_kwargs is None else env_kwargs)
-    horizon = CAR_WORLD_MAX_STEPS if max_steps is None else int(max_steps)
-
-    def make(k):
-        def thunk():
-            env = gym.make(CAR_WORLD_ID, max_episode_steps=horizon, **{**kwargs, "spawn_points": (int(k),)})
-            return wrapper(env) if wrapper is not None else env
-        return thunk
-
     if not starts:
         raise ValueError("one_env_per_start needs at least one spawn index")
-    return SyncVectorEnv([make(k) for k in starts], autoreset_mode=AutoresetMode.SAME_STEP)
+    kwargs = dict(LANE_ENV_KWARGS if env_kwargs is None else env_kwargs)
+    kwargs["spawn_points"] = [(int(k),) for k in starts]
+    kwargs["max_episode_steps"] = CAR_WORLD_MAX_STEPS if max_steps is None else int(max_steps)
+    venv = gym.make_vec(CAR_WORLD_ID, len(starts), vectorization_mode="vector_entry_point", **kwargs)
+    return wrapper(venv) if wrapper is not None else venv
 
 
 def spawns_covered(spawn_points: Sequence[int], length: float) -> tuple:
@@ -117,8 +114,8 @@ def expert_demonstrations(
         expert: the driver's settings; ``LaneExpert()`` if None (each car gets its own copy).
         env_kwargs: ``gym.make`` keyword arguments (``LANE_ENV_KWARGS`` if None), e.g. camera
             observations for the from-pixels study; the expert reads the car's state either way.
-        wrapper: a ``gym.Wrapper`` class put around each car's env (e.g. one that stacks camera
-            frames); the demonstrations record what it returns.
+        wrapper: a function put around the cars' vector env (e.g. one that stacks camera
+            frames, ``VectorCameraFrames``); the demonstrations record what it returns.
 
     Returns:
         ``Demonstrations`` with ``n_episodes * steps_per_episode`` pairs, episode after episode.

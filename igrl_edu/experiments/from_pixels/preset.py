@@ -19,6 +19,7 @@ from igrl_edu.algorithms.imitation import ImitationConfig
 from igrl_edu.algorithms.ppo import PPOConfig
 from igrl_edu.algorithms.rri import RRIConfig
 from igrl_edu.envs import CAR_WORLD_MAX_STEPS
+from igrl_edu.envs.vector_frames import VectorCameraFrames
 from igrl_edu.envs.wrappers import CameraFrames
 from igrl_edu.experiments.experiment import SAMPLE_SECONDS
 from igrl_edu.experiments.lane_task import ALL_SPAWNS, DemoSpec
@@ -133,9 +134,15 @@ class PixelPreset:
 
     @property
     def wrapper(self) -> Optional[Callable]:
-        """What is put around every env the policies read (the frame stack), or None for one frame."""
+        """What is put around a single env the policies read (the frame stack), or None for one frame."""
         k = self.frames
         return None if k == 1 else (lambda env: CameraFrames(env, k))
+
+    @property
+    def vector_wrapper(self) -> Optional[Callable]:
+        """The same around the native vector env of several cars (``VectorCameraFrames``), or None."""
+        k = self.frames
+        return None if k == 1 else (lambda venv: VectorCameraFrames(venv, k))
 
     @property
     def env_steps(self) -> int:

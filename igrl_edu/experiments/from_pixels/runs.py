@@ -47,7 +47,7 @@ from typing import Callable, Optional
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from gymnasium.vector import VectorEnv
 
 from igrl_edu.algorithms import dagger, ibrl, imitation, ppo, rri
 from igrl_edu.algorithms.runner import ExpertActor, PolicyActor, Runner
@@ -63,15 +63,15 @@ from igrl_edu.policies import GaussianPolicy
 
 
 # --------------------------------------------------------------------------- building blocks
-def training_env(preset: PixelPreset, num_envs: int) -> SyncVectorEnv:
-    """``num_envs`` cars on the lane task from camera frames, each reset at a random spawn point."""
-    wrap = preset.wrapper
+def training_env(preset: PixelPreset, num_envs: int) -> VectorEnv:
+    """``num_envs`` cars on the lane task from camera frames, each reset at a random spawn point.
 
-    def make():
-        env = gym.make(CAR_WORLD_ID, **preset.env_kwargs)
-        return wrap(env) if wrap is not None else env
-
-    return SyncVectorEnv([make for _ in range(num_envs)], autoreset_mode=AutoresetMode.SAME_STEP)
+    The native vector car world, its frames stacked per car (``preset.vector_wrapper``): the
+    numbers of ``num_envs`` single envs each in ``preset.wrapper``, stepped together.
+    """
+    venv = gym.make_vec(CAR_WORLD_ID, num_envs, vectorization_mode="vector_entry_point", **preset.env_kwargs)
+    wrap = preset.vector_wrapper
+    return wrap(venv) if wrap is not None else venv
 
 
 def ppo_config(preset: PixelPreset, seed: int, device: str):
@@ -81,7 +81,7 @@ def ppo_config(preset: PixelPreset, seed: int, device: str):
 
 def expert_frames(spec: DemoSpec, preset: PixelPreset, seed: int) -> imitation.Demonstrations:
     """The expert's (camera frames, action) pairs of ``spec``, as the policies see the frames."""
-    return spec.collect(seed, preset.env_kwargs, preset.wrapper)
+    return spec.collect(seed, preset.env_kwargs, preset.vector_wrapper)
 
 
 def clone(spec: DemoSpec, preset: PixelPreset, seed: int, device: str) -> GaussianPolicy:
@@ -103,7 +103,7 @@ def evaluate(policy, preset: PixelPreset) -> dict:
 
 def _lane_evaluation(controller, preset: PixelPreset):
     return evaluate_lane_policy(controller, preset.eval_spawn_indices, preset.eval_seeds, preset.eval_max_steps,
-                                preset.env_kwargs, wrapper=preset.wrapper)
+                                preset.env_kwargs, wrapper=preset.vector_wrapper)
 
 
 @functools.lru_cache(maxsize=8)
@@ -272,7 +272,7 @@ def bonus_lambda(method: str, preset: PixelPreset) -> Optional[float]:
 def _path(policy, preset: PixelPreset) -> list:
     """The car's xy (m, one decimal) driving ``policy`` from ``path_spawn`` with the first evaluation seed."""
     traj = drive_many(policy, [preset.path_spawn], [preset.eval_seeds[0]], preset.env_kwargs, preset.eval_max_steps,
-                      wrapper=preset.wrapper)[0]
+                      wrapper=preset.vector_wrapper)[0]
     return np.round(traj.xy, 1).tolist()
 
 
@@ -302,7 +302,7 @@ def failure_frames(policy, preset: PixelPreset, final: Optional[dict] = None) ->
         return None
     i = failed[0]
     spawn, seed = pairs[i]
-    venv = one_env_per_start([spawn], preset.env_kwargs, preset.eval_max_steps, wrapper=preset.wrapper)
+    venv = one_env_per_start([spawn], preset.env_kwargs, preset.eval_max_steps, wrapper=preset.vector_wrapper)
     try:
         runner = Runner(venv, policy.obs_norm, policy.device)
         runner.reset(seed=[seed])
@@ -322,8 +322,8 @@ def expert_run(preset: PixelPreset) -> dict:
     """The scripted expert on the evaluation episodes, its path, and camera frames along it (for the figures)."""
     metrics = evaluate(LaneExpert(), preset)
     traj = drive_many(LaneExpert(), [preset.path_spawn], [preset.eval_seeds[0]], preset.env_kwargs,
-                      preset.eval_max_steps, wrapper=preset.wrapper)[0]
-    venv = one_env_per_start([preset.path_spawn], preset.env_kwargs, preset.eval_max_steps, wrapper=preset.wrapper)
+                      preset.eval_max_steps, wrapper=preset.vector_wrapper)[0]
+    venv = one_env_per_start([preset.path_spawn], preset.env_kwargs, preset.eval_max_steps, wrapper=preset.vector_wrapper)
     try:
         runner = Runner(venv)
         runner.reset(seed=[preset.eval_seeds[0]])
