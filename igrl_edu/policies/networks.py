@@ -14,6 +14,12 @@
   small images.
 
 Each body maps observations of shape (B, *obs_shape) to features of shape (B, out_dim).
+
+The CNNs read their (B, C, H, W) input in the channels-last memory layout (``CONV_MEMORY_FORMAT``):
+the same tensor and the same convolutions, stored pixel by pixel with the channels together,
+which the CPU's convolution kernels (oneDNN) compute about 1.3 times faster. Only the order of
+the additions inside a convolution changes, so the outputs differ from the channels-first
+layout's by rounding (about 1e-7 relative).
 """
 from __future__ import annotations
 
@@ -37,6 +43,9 @@ CIL_FC_UNITS = (512, 512)
 CIL_FC_DROPOUT = 0.3  # keep probability 0.7 in the released CIL code
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+
+#: The memory layout the convolutions read their input in (the module docstring says why).
+CONV_MEMORY_FORMAT = torch.channels_last
 
 
 def _activation(name: str) -> type:
@@ -100,7 +109,7 @@ class CILBody(nn.Module):
         self.out_dim = width
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = self.convs(obs)  # (B, 256, h', w')
+        x = self.convs(obs.contiguous(memory_format=CONV_MEMORY_FORMAT))  # (B, 256, h', w')
         return self.fcs(x.flatten(1))  # (B, 512)
 
 
@@ -124,7 +133,8 @@ class SmallCNNBody(nn.Module):
         self.out_dim = fc_units
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.fc(self.convs(obs).flatten(1))
+        x = self.convs(obs.contiguous(memory_format=CONV_MEMORY_FORMAT))  # (B, 32, h', w')
+        return self.fc(x.flatten(1))  # (B, fc_units)
 
 
 def build_body(arch: str, obs_shape: Sequence[int], hidden: Sequence[int] = (64, 64, 64), activation: str = "tanh") -> nn.Module:
