@@ -11,9 +11,11 @@ Where a change alters float rounding (a fused optimizer kernel, a matrix product
 batch size), the same seed no longer gives the same numbers: after a few updates the runs
 drift apart as two seeds do. What must not change is the learning itself. This script runs
 PPO with the settings of ``ppo_vs_sb3.py`` (CarWorld: 100 epochs of 1000 steps; Pendulum-v1:
-``--pendulum-epochs`` updates of 4096 steps) and the Fake CARLA quick preset
-(``--fake-carla-epochs`` epochs) for ``--seeds`` seeds, and keeps each run's curve (reward
-per step per epoch; Pendulum: the mean return of the episodes that ended in each epoch).
+``--pendulum-epochs`` updates of 4096 steps), the Fake CARLA quick preset
+(``--fake-carla-epochs`` epochs) and the from-pixels lane task (the quick preset's PPO from
+scratch, 8 cars, 2 camera frames of 3x16x32, the small CNN; ``--pixel-epochs`` epochs of 1000
+steps) for ``--seeds`` seeds, and keeps each run's curve (reward per step per epoch; Pendulum:
+the mean return of the episodes that ended in each epoch).
 
 ``--compare`` prints, per task, the two versions' mean +- standard deviation over seeds at a
 few epochs and at the end, and the difference of the means in units of its standard error
@@ -33,14 +35,13 @@ import numpy as np
 import torch
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if REPO_ROOT not in sys.path:
+if REPO_ROOT not in sys.path and not os.environ.get("PYTHONPATH"):  # PYTHONPATH picks another checkout
     sys.path.insert(0, REPO_ROOT)
 
 import igrl_edu  # noqa: E402,F401
 from igrl_edu.algorithms import ppo  # noqa: E402
 from igrl_edu.algorithms.config import NetworkConfig  # noqa: E402
 from igrl_edu.envs import CAR_WORLD_ID, FAKE_CARLA_ID  # noqa: E402
-from igrl_edu.experiments import paper_fake_carla  # noqa: E402
 
 #: The settings of benchmarks/ppo_vs_sb3.py (repeated here so that this file runs in older checkouts).
 CARWORLD = dict(epochs=100, steps_per_epoch=1000, num_envs=4, lr=1e-3)
@@ -60,10 +61,29 @@ def run(task: str, seed: int, args) -> list:
         config = ppo.PPOConfig(**PENDULUM, epochs=args.pendulum_epochs, seed=seed,
                                network=NetworkConfig(hidden=(64, 64), init_log_std=0.0))
         return curve(ppo.train("Pendulum-v1", config, quiet=True), "episode_return")
+    if task == "pixel-lane":
+        presets, pixels = pixel_task()
+        preset = presets["quick"]
+        config = dataclasses.replace(pixels.ppo_config(preset, seed, "cpu"), epochs=args.pixel_epochs)
+        return curve(ppo.train(pixels.training_env(preset, config.num_envs), config, quiet=True), "reward_per_step")
+    try:
+        from igrl_edu.experiments import paper_fake_carla
+    except ImportError:  # the older layout
+        from igrl_edu.experiments import fake_carla as paper_fake_carla
     preset = paper_fake_carla.PRESETS["quick"]
     config = dataclasses.replace(paper_fake_carla.ppo_config(preset, seed, "cpu"), epochs=args.fake_carla_epochs)
     return curve(ppo.train(FAKE_CARLA_ID, config, env_kwargs=paper_fake_carla.env_kwargs(preset), quiet=True),
                  "reward_per_step")
+
+
+def pixel_task():
+    """(presets, the module with ``training_env`` and ``ppo_config``) of the from-pixels study, in either layout."""
+    try:
+        from igrl_edu.experiments.from_pixels import preset, runs
+        return preset.PRESETS, runs
+    except ImportError:  # before the experiments were split into packages
+        from igrl_edu.experiments import pixels
+        return pixels.PRESETS, pixels
 
 
 def compare(paths) -> None:
@@ -104,11 +124,12 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--save", help="run the tasks and write their curves to this JSON file")
     p.add_argument("--compare", nargs=2, metavar=("A", "B"), help="compare two saved files")
-    p.add_argument("--tasks", nargs="+", default=["carworld", "pendulum", "fake-carla"],
-                   choices=["carworld", "pendulum", "fake-carla"])
+    p.add_argument("--tasks", nargs="+", default=["carworld", "pendulum", "fake-carla", "pixel-lane"],
+                   choices=["carworld", "pendulum", "fake-carla", "pixel-lane"])
     p.add_argument("--seeds", type=int, default=4, help="seeds 0..N-1 (default 4)")
     p.add_argument("--pendulum-epochs", type=int, default=25, help="Pendulum updates of 4096 steps (default 25)")
     p.add_argument("--fake-carla-epochs", type=int, default=60, help="Fake CARLA quick epochs (default 60)")
+    p.add_argument("--pixel-epochs", type=int, default=20, help="from-pixels lane task epochs of 1000 steps (default 20)")
     p.add_argument("--version", default="", help="a label kept in the file (e.g. the commit)")
     args = p.parse_args(argv)
     if args.compare:
