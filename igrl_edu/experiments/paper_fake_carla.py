@@ -158,9 +158,11 @@ def run_method(method: str, seed: int, preset: FakeCarlaPreset, device: str = "c
         policy = result.policy
     eval_kwargs = dict(kwargs, max_episode_steps=preset.eval_steps)
     # the same evaluation episode for every method of a seed (paired), another one for every seed
-    start = stream_seed(seed, "evaluation")
-    stochastic = evaluate_policy(FAKE_CARLA_ID, policy, episodes=1, deterministic=False, seed=start, env_kwargs=eval_kwargs)
-    deterministic = evaluate_policy(FAKE_CARLA_ID, policy, episodes=1, deterministic=True, seed=start, env_kwargs=eval_kwargs)
+    eval_seed = stream_seed(seed, "evaluation")
+    stochastic = evaluate_policy(FAKE_CARLA_ID, policy, episodes=1, deterministic=False, seed=eval_seed,
+                                 env_kwargs=eval_kwargs)
+    deterministic = evaluate_policy(FAKE_CARLA_ID, policy, episodes=1, deterministic=True, seed=eval_seed,
+                                    env_kwargs=eval_kwargs)
     out = {
         "method": method,
         "seed": seed,

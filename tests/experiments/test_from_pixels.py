@@ -125,6 +125,27 @@ def test_failure_frames_show_the_view_as_the_car_leaves_the_road():
     assert np.all(np.diff(offsets) > 0) and offsets[-1] <= 3.5
 
 
+def test_the_views_are_the_evaluations_own_episodes_each_frame_with_the_offset_of_its_state():
+    # the frames come from the very episodes the evaluation scored (all cars driven together), and
+    # the entry of step t pairs the frame the policy saw before acting with the offset of that state:
+    # the reset's for t = 0, then the one step t - 1 returned
+    preset = dataclasses.replace(TINY, eval_max_steps=40)
+    policy = off_road_policy()
+    spawns, seeds = runs.starts(preset, 0)
+    sink = runs.Views(preset.image_shape[0])
+    trajectories = runs.drive_many(policy, spawns, seeds, preset.env_kwargs, preset.eval_max_steps,
+                                   wrapper=preset.vector_wrapper, sink=sink)
+    for traj, frames, offsets, steps in zip(trajectories, sink.frames, sink.offsets, sink.steps):
+        assert steps == len(frames) == len(offsets) == traj.steps
+        assert offsets[1:] == traj.offsets[:-1].tolist() and np.isfinite(offsets[0])
+        assert np.asarray(frames[0]).shape == (12, 24, 3)
+    final = runs.evaluate(policy, preset, seed=0, views=True)
+    assert final["distance"] == np.round([t.final_distance for t in trajectories], 2).tolist()
+    for view, offsets in zip(final["views"], sink.offsets):  # it keeps the last failure_frames of each episode
+        kept = min(preset.failure_frames, len(offsets))
+        assert len(view["offsets"]) == kept and view["offsets"] == offsets[-kept:]  # the evaluation's own episodes
+
+
 def test_the_evaluation_hook_does_not_change_training():
     preset = TINY
     config = runs.ppo_config(preset, seed=0, device="cpu")

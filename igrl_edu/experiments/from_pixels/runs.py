@@ -48,7 +48,7 @@ from typing import Callable, Optional
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from gymnasium.vector import VectorEnv
 
 from igrl_edu.algorithms import dagger, ibrl, imitation, ppo, rri
 from igrl_edu.algorithms.runner import ExpertActor, Runner
@@ -64,15 +64,15 @@ from igrl_edu.policies import GaussianPolicy
 
 
 # --------------------------------------------------------------------------- building blocks
-def training_env(preset: PixelPreset, num_envs: int) -> SyncVectorEnv:
-    """``num_envs`` cars on the lane task from camera frames, each reset at a random spawn point."""
-    wrap = preset.wrapper
+def training_env(preset: PixelPreset, num_envs: int) -> VectorEnv:
+    """``num_envs`` cars on the lane task from camera frames, each reset at a random spawn point.
 
-    def make():
-        env = gym.make(CAR_WORLD_ID, **preset.env_kwargs)
-        return wrap(env) if wrap is not None else env
-
-    return SyncVectorEnv([make for _ in range(num_envs)], autoreset_mode=AutoresetMode.SAME_STEP)
+    The native vector car world, its frames stacked per car (``preset.vector_wrapper``): the
+    numbers of ``num_envs`` single envs each in ``preset.wrapper``, stepped together.
+    """
+    venv = gym.make_vec(CAR_WORLD_ID, num_envs, vectorization_mode="vector_entry_point", **preset.env_kwargs)
+    wrap = preset.vector_wrapper
+    return wrap(venv) if wrap is not None else venv
 
 
 def ppo_config(preset: PixelPreset, seed: int, device: str):
@@ -82,7 +82,7 @@ def ppo_config(preset: PixelPreset, seed: int, device: str):
 
 def expert_frames(spec: DemoSpec, preset: PixelPreset, seed: int) -> imitation.Demonstrations:
     """The expert's (camera frames, action) pairs of ``spec``, as the policies see the frames."""
-    return spec.collect(seed, preset.env_kwargs, preset.wrapper)
+    return spec.collect(seed, preset.env_kwargs, preset.vector_wrapper)
 
 
 def clone(spec: DemoSpec, preset: PixelPreset, seed: int, device: str) -> GaussianPolicy:
@@ -138,7 +138,7 @@ def evaluate(policy, preset: PixelPreset, seed: int, views: bool = False) -> dic
     """
     spawns, seeds = starts(preset, seed)
     sink = Views(preset.image_shape[0], preset.failure_frames) if views else None
-    trajectories = drive_many(policy, spawns, seeds, preset.env_kwargs, preset.eval_max_steps, wrapper=preset.wrapper,
+    trajectories = drive_many(policy, spawns, seeds, preset.env_kwargs, preset.eval_max_steps, wrapper=preset.vector_wrapper,
                               sink=sink)
     ev = LaneEvaluation.of(trajectories, expert_routes(spawns, seeds, preset.eval_max_steps, preset.env_kwargs))
     out = {**ev.as_dict(), "completion": ev.completion.round(4).tolist(), "success": ev.success.astype(int).tolist(),
@@ -335,7 +335,7 @@ def expert_run(preset: PixelPreset, seeds) -> dict:
     metrics = {k: float(np.nanmean([m[k] for m in per_seed])) for k in METRICS}
     spawns, eval_seeds = starts(preset, seeds[0])
     k = spawns.index(preset.path_spawn) if preset.path_spawn in spawns else 0
-    venv = one_env_per_start([spawns[k]], preset.env_kwargs, preset.eval_max_steps, wrapper=preset.wrapper)
+    venv = one_env_per_start([spawns[k]], preset.env_kwargs, preset.eval_max_steps, wrapper=preset.vector_wrapper)
     try:
         runner = Runner(venv)
         runner.reset(seed=[eval_seeds[k]])
