@@ -36,7 +36,7 @@ def ppo_run(tmp_path_factory):
 def il_run(tmp_path_factory):
     """A one-epoch clone of the Fake CARLA expert (3 x 11 x 25 images)."""
     out_dir = str(tmp_path_factory.mktemp("runs") / "il")
-    assert main(["train", "il", "--env", FAKE, "--env-kwargs", SMALL, "--epochs", "1", "--steps-per-epoch", "200",
+    assert main(["train", "il", "--env", FAKE, "--env-kwargs", SMALL, "--epochs", "1", "--demonstrations", "200",
                  "--quiet", "--out", out_dir]) == 0
     return out_dir
 
@@ -59,22 +59,24 @@ def test_train_and_evaluate_ppo(ppo_run, capsys):
 @pytest.mark.parametrize("algo", ["il", "pg", "rri", "ibrl"])
 def test_train_every_algorithm(tmp_path, capsys, algo):
     out_dir = tmp_path / algo
-    code, out, err = run(capsys, "train", algo, "--env", FAKE, "--env-kwargs", SMALL, "--epochs", "1",
-                         "--steps-per-epoch", "200", "--out", str(out_dir), "--quiet")
+    length = ["--demonstrations", "200"] if algo == "il" else ["--steps-per-epoch", "200"]
+    code, out, err = run(capsys, "train", algo, "--env", FAKE, "--env-kwargs", SMALL, "--epochs", "1", *length,
+                         "--out", str(out_dir), "--quiet")
     assert code == 0, err
     assert json.loads(out)["epochs"] == 1
     if algo in ("rri", "ibrl"):  # cloned first, into a run of its own, which the run's config records
         assert (out_dir / "clone" / "policy.pt").is_file()
         assert json.loads((out_dir / "clone" / "config.json").read_text())["cli_algorithm"] == "il"
         clone = json.loads((out_dir / "config.json").read_text())["clone"]
-        assert clone["dir"] == "clone" and clone["epochs"] == 50 and clone["interrupted"] is False
-        assert clone["config"]["algorithm"] == "ImitationConfig" and clone["demonstrations"]["count"] == 5000
+        # image observations: the clone's defaults for images (10 epochs over 1000 pairs)
+        assert clone["dir"] == "clone" and clone["epochs"] == 10 and clone["interrupted"] is False
+        assert clone["config"]["algorithm"] == "ImitationConfig" and clone["demonstrations"]["count"] == 1000
 
 
 def test_train_dagger(tmp_path, capsys):
     out_dir = tmp_path / "dagger"
     code, out, err = run(capsys, "train", "dagger", "--env", CAR, "--env-kwargs", '{"observation": "lane", "reward": "lane"}',
-                         "--epochs", "1", "--steps-per-epoch", "200", "--out", str(out_dir), "--quiet")
+                         "--rounds", "1", "--steps-per-round", "200", "--out", str(out_dir), "--quiet")
     assert code == 0, err
     res = json.loads(out)
     assert res["epochs"] == 2 and res["round"] == 1 and res["dataset_size"] == 400
@@ -246,8 +248,8 @@ def test_evaluate_seed_out_of_range(ppo_run):
 
 
 def test_il_with_zero_demonstrations_is_refused(tmp_path):
-    proc = igrl("train", "il", "--env", FAKE, "--steps-per-epoch", "0", "--out", tmp_path / "out")
-    assert_one_line_error(proc, "--steps-per-epoch must be an integer >= 1; got 0")
+    proc = igrl("train", "il", "--env", FAKE, "--demonstrations", "0", "--out", tmp_path / "out")
+    assert_one_line_error(proc, "--demonstrations must be an integer >= 1; got 0")
 
 
 def test_an_image_shape_that_is_not_a_shape(tmp_path):
@@ -305,7 +307,7 @@ def test_il_needs_an_expert(tmp_path, capsys):
 
 def test_il_dir_is_only_for_rri_and_ibrl(il_run, tmp_path, capsys):
     code, _, err = run(capsys, "train", "ppo", "--env", FAKE, "--il-dir", il_run, "--out", str(tmp_path / "o"))
-    assert code == 2 and "--il-dir is for rri and ibrl" in err
+    assert code == 2 and "unrecognized arguments: --il-dir" in err and "(see igrl train ppo --help)" in err
 
 
 # ---------------------------------------------------------------------------------------------

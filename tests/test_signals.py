@@ -37,7 +37,7 @@ def read(path):
 @pytest.fixture(scope="module")
 def il_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("il") / "clone"
-    assert main(["train", "il", "--env", FAKE, "--env-kwargs", SMALL, "--epochs", "2", "--steps-per-epoch", "300",
+    assert main(["train", "il", "--env", FAKE, "--env-kwargs", SMALL, "--epochs", "2", "--demonstrations", "300",
                  "--quiet", "--out", str(out)]) == 0
     return out
 
@@ -121,13 +121,14 @@ def test_ctrl_c_while_cloning_stops_the_whole_rri_run(tmp_path, capsys):
 
 def test_ctrl_c_while_collecting_demonstrations_says_what_was_lost(tmp_path):
     out = tmp_path / "run"
-    child = Child(tmp_path, "train", "il", "--env", "igrl_edu/CarWorld-v0", "--steps-per-epoch", "10000000", "--out", out)
+    child = Child(tmp_path, "train", "il", "--env", "igrl_edu/CarWorld-v0", "--demonstrations", "10000000", "--out", out)
     try:
         child.wait_for(lambda: "collecting 10000000 expert demonstrations" in child.stderr)
         assert child.interrupt(signal.SIGINT) == 130
     finally:
         child.kill()
     assert child.stderr.splitlines() == [
+        f"igrl train: il on igrl_edu/CarWorld-v0: 50 epochs over 10000000 expert pairs; saving in {out}",
         "igrl train: collecting 10000000 expert demonstrations on igrl_edu/CarWorld-v0",
         "igrl train: interrupted while collecting the expert demonstrations; nothing was saved (no epoch had finished)",
     ]

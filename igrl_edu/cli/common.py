@@ -1,9 +1,13 @@
-"""What every ``igrl`` command shares: the usage error, the checks of common options, Ctrl-C and SIGTERM.
+"""What every ``igrl`` command shares: the trainers it knows, the usage error, the checks of common
+options, and the signals that stop it.
 
 A ``UsageError`` is a problem the user can fix (an unknown id, a bad value, an unusable or
 existing --out, a damaged file): ``main`` prints it as one line and exits with status 2.
-Both SIGINT and SIGTERM raise ``KeyboardInterrupt`` inside a command (``signals_as_interrupts``),
-which saves what had finished; ``interrupted_status`` is then the status to exit with.
+SIGINT (Ctrl-C), SIGTERM and SIGHUP (a closed terminal) raise ``KeyboardInterrupt`` inside a
+command (``signals_as_interrupts``), which saves what had finished; ``interrupted_status`` is then
+the status to exit with (128 + the signal's number).
+
+This module imports nothing heavy: ``igrl --help`` reads it.
 """
 from __future__ import annotations
 
@@ -12,12 +16,50 @@ import json
 import os
 import signal
 import sys
-from typing import Sequence
+from dataclasses import dataclass
+from typing import Optional, Sequence
 
-ALGORITHMS = ("il", "dagger", "pg", "ppo", "rri", "ibrl")
-RESUMABLE = ("ppo", "rri", "ibrl")  # the trainers that save a trainer.pt snapshot
-DEFAULT_DEMONSTRATIONS = 5000  # expert pairs for 'il' (and the clone of rri/ibrl) without --steps-per-epoch
+from igrl_edu.runs.files import STOP_SIGNALS
+
 EXIT_USAGE = 2
+
+
+@dataclass(frozen=True)
+class Trainer:
+    """What ``igrl train NAME`` trains: a config class of ``igrl_edu.algorithms`` and how its options are named."""
+
+    module: str  # the module in igrl_edu.algorithms
+    config: str  # its config class
+    help: str
+    kind: str  # "clone" (Algorithm 1 on demonstrations), "dagger" (rounds), or "rl" (epochs x steps per epoch)
+    network: str = "network"  # where the NetworkConfig sits in the config (its options are --network.*)
+    flatten: tuple = ()  # nested configs whose fields are options without a prefix (RRI's and IBRL's ppo)
+    skip: tuple = ()  # fields the command line does not offer (set from another option, or by the trainer)
+    clones_first: bool = False  # rri, ibrl: Algorithm 1 first (the --clone.* options), unless --il-dir
+    resumable: bool = False  # saves the trainer.pt snapshot that --resume goes on from
+
+
+TRAINERS = {
+    "il": Trainer("imitation", "ImitationConfig", "Algorithm 1: behaviour cloning of the expert's demonstrations (eq. 1)",
+                  "clone"),
+    "dagger": Trainer("dagger", "DAggerConfig", "DAgger: rounds of the learner driving and the expert labelling (Ross et al.)",
+                      "dagger", network="imitation.network",
+                      # round i re-fits with seed + i (the run's --seed); the best-round choice needs an evaluation hook
+                      skip=("imitation.seed", "select_metric")),
+    "pg": Trainer("policy_gradient", "PGConfig", "Algorithm 2: finite-horizon policy gradient (eq. 2-3)", "rl"),
+    "ppo": Trainer("ppo", "PPOConfig", "PPO: the clipped objective of eq. (5) with GAE advantages (eq. 4)", "rl",
+                   resumable=True),
+    "rri": Trainer("rri", "RRIConfig", "RRI: PPO started from the clone's weights", "rl", network="ppo.network",
+                   flatten=("ppo",), clones_first=True, resumable=True),
+    "ibrl": Trainer("ibrl", "IBRLConfig", "IBRL: PPO on r + lambda log(pi_IL / pi_theta), eq. (6)", "rl",
+                    network="ppo.network", flatten=("ppo",), clones_first=True, resumable=True),
+}
+ALGORITHMS = tuple(TRAINERS)
+RESUMABLE = tuple(name for name, t in TRAINERS.items() if t.resumable)  # the trainers that save a trainer.pt snapshot
+#: Expert pairs that 'il' (and the clone of rri/ibrl) learns from without --demonstrations: for
+#: vector observations, and for images (each pair an image: 1000 of 3 x 88 x 200 are 0.2 GB).
+DEFAULT_DEMONSTRATIONS = 5000
+DEFAULT_IMAGE_DEMONSTRATIONS = 1000
 
 
 class UsageError(Exception):
@@ -31,20 +73,21 @@ class UsageError(Exception):
 _stopped_by: list = []  # the signals received by this command
 
 
+
 def _on_signal(signum, frame):
     _stopped_by.append(signum)
     raise KeyboardInterrupt
 
 
 def interrupted_status() -> int:
-    """128 + the signal's number, as a shell reports it: 130 for SIGINT, 143 for SIGTERM."""
+    """128 + the signal's number, as a shell reports it: 130 for SIGINT, 143 for SIGTERM, 129 for SIGHUP."""
     return 128 + int(_stopped_by[-1] if _stopped_by else signal.SIGINT)
 
 
 @contextlib.contextmanager
 def signals_as_interrupts():
-    """SIGINT and SIGTERM both raise KeyboardInterrupt (and are remembered for the exit status)."""
-    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    """SIGINT, SIGTERM and SIGHUP raise KeyboardInterrupt (and are remembered for the exit status)."""
+    previous = {s: signal.signal(s, _on_signal) for s in STOP_SIGNALS}
     del _stopped_by[:]
     try:
         yield
@@ -75,6 +118,29 @@ def check_positive(args, names: Sequence[str]) -> None:
         value = getattr(args, name, None)
         if value is not None and value < 1:
             raise UsageError(f"--{name.replace('_', '-')} must be an integer >= 1; got {value}")
+
+
+def check_out(path: Optional[str], option: str = "--out") -> None:
+    """An empty ``--out ""`` (what an unset ``"$OUT"`` gives) names no directory: refused, never the current one."""
+    if path is not None and not path.strip():
+        raise UsageError(f"{option} {path!r} names no directory (an unset shell variable?); give a directory name")
+
+
+#: torch threads of a command without --threads: the networks are small, and one thread is faster
+#: than several when other work shares the cores (and gives the same numbers on every machine).
+DEFAULT_THREADS = 1
+
+
+def set_threads(threads: Optional[int], default: int = DEFAULT_THREADS) -> int:
+    """``--threads N`` (default 1) as torch's thread count; returns it."""
+    import torch
+
+    if threads is None:
+        threads = default
+    if threads < 1:
+        raise UsageError(f"--threads must be an integer >= 1; got {threads}")
+    torch.set_num_threads(threads)
+    return threads
 
 
 def check_env_id(env_id: str) -> None:

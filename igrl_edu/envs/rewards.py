@@ -26,12 +26,20 @@ Errata (see the lessons and the README):
 from __future__ import annotations
 
 import math
+import sys
 from typing import Union
 
 import numpy as np
-import torch
 
-ArrayLike = Union[np.ndarray, torch.Tensor, "list[float]", "tuple[float, ...]"]
+# torch is not imported here: the worlds (and ``import igrl_edu``, and ``igrl --help``) do without it.
+# A tensor can only exist where torch was imported, so ``_torch_of`` looks it up in sys.modules.
+ArrayLike = Union[np.ndarray, "torch.Tensor", "list[float]", "tuple[float, ...]"]
+
+
+def _torch_of(a):
+    """The torch module if ``a`` is a tensor, else None (without importing torch)."""
+    torch = sys.modules.get("torch")
+    return torch if torch is not None and isinstance(a, torch.Tensor) else None
 
 #: The optimal action of eq. (9): (steer, brake, throttle).
 OPTIMAL_ACTION = (0.0, 0.0, 0.25)
@@ -58,7 +66,8 @@ def paper_reward_terms(action: ArrayLike) -> dict:
         steer, brake, throttle = action
         return {"steer": 1.0 - abs(steer), "brake": 1.0 - abs(brake), "throttle": -((TARGET_THROTTLE - throttle) ** 2)}
     a = _as_array(action)
-    absf = torch.abs if isinstance(a, torch.Tensor) else np.abs
+    torch = _torch_of(a)
+    absf = torch.abs if torch is not None else np.abs
     return {
         "steer": 1.0 - absf(a[..., 0]),
         "brake": 1.0 - absf(a[..., 1]),
@@ -142,7 +151,7 @@ def lane_reward(offset: float, speed: float, heading_error: float, half_width: f
 
 
 def _as_array(action: ArrayLike):
-    if isinstance(action, torch.Tensor):
+    if _torch_of(action) is not None:
         a = action
     else:
         a = np.asarray(action, dtype=np.float64)

@@ -15,6 +15,11 @@ import threading
 from typing import Callable
 
 
+#: The signals that stop a command after it saved what finished: Ctrl-C, ``kill``/``timeout``/a
+#: scheduler, a closed terminal (there is no SIGHUP on Windows).
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
 class RecordError(ValueError):
     """A saved file that cannot be used; the message names it and what was expected."""
 
@@ -69,7 +74,7 @@ def read_json(path: str, what: str) -> dict:
 
 
 @contextlib.contextmanager
-def signals_ignored(signums=(signal.SIGINT, signal.SIGTERM)):
+def signals_ignored(signums=STOP_SIGNALS):
     """Ignore these signals inside the block (main thread only; elsewhere a no-op).
 
     Used while saving or stopping, so that a second Ctrl-C cannot break the clean-up, and while
