@@ -6,7 +6,7 @@ import json
 import os
 import sys
 
-from igrl_edu.cli.common import UsageError, check_env_id, check_seed, parse_env_kwargs
+from igrl_edu.cli.common import UsageError, check_env_id, check_seed, parse_env_kwargs, set_threads
 
 
 def cmd_evaluate(args) -> int:
@@ -21,6 +21,7 @@ def cmd_evaluate(args) -> int:
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1; got {args.episodes}")
     check_seed(args.seed)
+    set_threads(args.threads)
     try:
         saved = read_json(os.path.join(run_dir, CONFIG_FILE), "the config.json that 'igrl train' writes")
     except RecordError as err:

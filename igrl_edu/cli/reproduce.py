@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 import sys
 
-from igrl_edu.cli.common import UsageError, check_events_dir, interrupted_status
+from igrl_edu.cli.common import UsageError, check_events_dir, check_out, interrupted_status
 
 
 def cmd_reproduce(args) -> int:
@@ -16,6 +16,9 @@ def cmd_reproduce(args) -> int:
         raise UsageError(f"--seeds must be >= 1; got {args.seeds}")
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1; got {args.workers}")
+    if args.threads is not None and args.threads < 1:
+        raise UsageError(f"--threads must be an integer >= 1; got {args.threads}")
+    check_out(args.out)
     options = executor_options(args)
     if args.tensorboard is not None:
         check_events_dir(args.tensorboard, new=False)
@@ -24,7 +27,7 @@ def cmd_reproduce(args) -> int:
     try:
         reproduce(experiments, args.preset, args.seeds, args.device, args.out, args.workers, resume=args.resume,
                   force=args.force, executor=args.executor, executor_options=options, in_process=False,
-                  tensorboard=args.tensorboard, argv=args.argv)
+                  tensorboard=args.tensorboard, argv=args.argv, threads=args.threads)
     except ResultsExist as err:
         raise UsageError(str(err)) from err
     except Interrupted as err:

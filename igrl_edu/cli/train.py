@@ -454,9 +454,6 @@ def cmd_train(args) -> int:
     check_out(args.out)
     il_dir = args.il_dir
     threads = set_threads(args.threads)
-    if args.out is None and args.resume is None:
-        args.out = default_out(args.algorithm, args.env)
-        print(f"igrl train: writing the run to {args.out} (--out DIR to choose)", file=sys.stderr)
     if args.tensorboard is not None:
         check_events_dir(args.tensorboard, new=args.resume is None)
     observation_space, action_space = env_spaces(args.env, env_kwargs)
@@ -473,6 +470,9 @@ def cmd_train(args) -> int:
         _experts(args.env)  # cloning needs one: refused now, not after the env was made
     il_policy, il_record = _read_il_dir(il_dir, observation_space, action_space) if il_dir else (None, None)
     resume = _resume_point(args, config, env_kwargs) if args.resume else None
+    if args.out is None and args.resume is None:  # every check passed: only now is a folder named and made
+        args.out = default_out(args.algorithm, args.env)
+        print(f"igrl train: writing the run to {args.out} (--out DIR to choose)", file=sys.stderr)
     out = args.resume or args.out
     created = False if resume else prepare_out(out)
     if resume:

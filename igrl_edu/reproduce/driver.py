@@ -103,6 +103,7 @@ def reproduce(
     in_process: bool = True,
     tensorboard: Optional[str] = None,
     argv: Optional[Sequence[str]] = None,
+    threads: Optional[int] = None,
 ) -> dict:
     """Run the experiments' missing tasks, then write summaries, figures and the report. Returns the summaries.
 
@@ -120,6 +121,9 @@ def reproduce(
             ``<experiment>/<method>/seed<k>`` (``reproduce.events``), each written as its task's
             result arrives.
         argv: the command line to record (default: this process's).
+        threads: torch threads of each task (default: 1 on the CPU, where the networks are small and
+            the workers already share the cores; half the cores on a GPU). Recorded with the
+            session: results differ in the last digits between thread counts.
 
     Raises:
         ResultsExist: ``out_dir`` holds something else (``store``).
@@ -158,14 +162,19 @@ def reproduce(
     what = f"{len(tasks)} tasks ({', '.join(experiments)}; preset {preset}; {seeds} seeds)"
     if resumed and not todo:
         log(f"{out_dir} holds all {what}; writing the report")
-    session = {**run_record(device if runs_here else "cpu", argv), "tasks_run": 0, "interrupted": False}
+    if threads is None:
+        threads = max(1, (os.cpu_count() or 1) // 2) if device == "cuda" else 1
+    session = {**run_record(device if runs_here else "cpu", argv, threads), "tasks_run": 0, "interrupted": False}
+    before = sorted({s.get("torch_threads") for s in store.sessions() if s.get("tasks_run")} - {None, threads})
+    if resumed and todo and before:
+        log(f"note: the saved tasks ran with {' or '.join(map(str, before))} torch thread(s) and these run with "
+            f"{threads}; their numbers differ in the last digits from a run with one count (--threads {before[0]} to match)")
     if not runs_here:  # run_record names this machine's GPU; a cluster's are its nodes' ("gpus", below)
         session["device"] = device
     start = time.perf_counter()
     failures, recorded = [], not todo  # recorded: this session is in run.json
     try:
         if todo:
-            threads = max(1, (os.cpu_count() or 1) // 2) if device == "cuda" else 1
             try:
                 ex = executor if isinstance(executor, Executor) else make_executor(
                     executor, workers, threads, in_process, device, len(todo), **(executor_options or {}))

@@ -1,4 +1,4 @@
-"""What a run records about itself: the software that made it, the device, the command line.
+"""What a run records about itself: the software that made it, the device, the torch threads, the command line.
 
 ``igrl train`` and ``igrl reproduce`` keep this (``run_record``) beside their results, so that a
 result explains itself; ``version_note`` says when a saved run was written by another igrl_edu.
@@ -44,9 +44,14 @@ def command_line(argv: Optional[Sequence[str]] = None) -> str:
     return shlex.join(["igrl", *(sys.argv[1:] if argv is None else argv)])
 
 
-def run_record(device: str, argv: Optional[Sequence[str]] = None) -> dict:
-    """What every saved run keeps about how it was made: the command, the versions, the device."""
-    return {"command": command_line(argv), "versions": versions(), "device": device_name(device)}
+def run_record(device: str, argv: Optional[Sequence[str]] = None, threads: Optional[int] = None) -> dict:
+    """What every saved run keeps about how it was made: the command, the versions, the device, and the
+    torch thread count (``threads``, default this process's: results differ in the last digits between
+    counts, so the same seed gives the same curve only with the same count)."""
+    import torch
+
+    return {"command": command_line(argv), "versions": versions(), "device": device_name(device),
+            "torch_threads": int(torch.get_num_threads() if threads is None else threads)}
 
 
 def version_note(saved: dict) -> Optional[str]:

@@ -18,11 +18,10 @@ from igrl_edu.reproduce.executors.ray import RAY_MISSING, RayExecutor
 
 def ray_executor(workers: Optional[int], threads: int = 1, in_process: bool = True, device: str = "cpu",
                  n_tasks: int = 1, address: Optional[str] = None, gpus_per_task: float = 1.0) -> Executor:
-    """Ray (``executors.ray``): each task asks for 1 CPU and, with ``device`` "cuda", ``gpus_per_task`` GPUs.
-
-    ``threads`` and ``in_process`` are the local executor's (a Ray task runs one torch thread).
+    """Ray (``executors.ray``): each task asks for 1 CPU and, with ``device`` "cuda", ``gpus_per_task`` GPUs,
+    and runs ``threads`` torch threads. ``in_process`` is the local executor's.
     """
-    return RayExecutor(address, gpus_per_task if device == "cuda" else 0.0, workers)
+    return RayExecutor(address, gpus_per_task if device == "cuda" else 0.0, workers, threads=threads)
 
 
 #: ``igrl reproduce --executor NAME``: factories ``(workers, threads, in_process, device, n_tasks, **options) -> Executor``.

@@ -37,8 +37,8 @@ def _first_line(err: BaseException) -> str:
     return text.splitlines()[0] if text else type(err).__name__
 
 
-def _ray_task(fn, task, version: str):
-    """One Ray task, on the node Ray chose: ``fn(task)`` with one torch thread, as a local worker runs it."""
+def _ray_task(fn, task, version: str, threads: int = 1):
+    """One Ray task, on the node Ray chose: ``fn(task)`` with ``threads`` torch threads, as a local worker runs it."""
     import torch
 
     import igrl_edu
@@ -46,7 +46,7 @@ def _ray_task(fn, task, version: str):
     if igrl_edu.__version__ != version:  # another igrl_edu would compute other numbers under the same task name
         return None, (f"the node {os.uname().nodename} has igrl_edu {igrl_edu.__version__} and the driver {version}; "
                       "install the same igrl_edu on every node")
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
     done = run_task_safely(fn, task)
     return done.result, done.error
 
@@ -65,13 +65,14 @@ class RayExecutor(Executor):
             two tasks to a GPU.
         workers: at most this many tasks submitted to Ray at once; None: all of them, and Ray
             starts each as resources free up (in the order submitted, for tasks that ask alike).
+        threads: torch threads of each task (1: the networks are small).
 
     A task that raises comes back with its traceback; one whose worker or node died is run again
     up to ``RETRIES`` times, then comes back as failed.
     """
 
     def __init__(self, address: Optional[str] = None, gpus_per_task: float = 0.0, workers: Optional[int] = None,
-                 **init_options):
+                 threads: int = 1, **init_options):
         if isinstance(gpus_per_task, bool) or not isinstance(gpus_per_task, (int, float)) or not 0 <= gpus_per_task <= 1:
             raise ValueError(f"gpus per task must be a number in [0, 1] (a fraction shares a GPU); got {gpus_per_task!r}")
         if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
@@ -79,7 +80,7 @@ class RayExecutor(Executor):
         import igrl_edu
 
         self._ray = _import_ray()
-        self.address, self.gpus_per_task, self.workers = address, float(gpus_per_task), workers
+        self.address, self.gpus_per_task, self.workers, self.threads = address, float(gpus_per_task), workers, threads
         self._version = igrl_edu.__version__
         self._queue: deque = deque()
         self._running: dict = {}  # ObjectRef -> task
@@ -131,7 +132,7 @@ class RayExecutor(Executor):
     def _dispatch(self) -> None:
         while self._queue and (self.workers is None or len(self._running) < self.workers):
             fn, task = self._queue.popleft()
-            self._running[self._remote.remote(fn, task, self._version)] = task
+            self._running[self._remote.remote(fn, task, self._version, self.threads)] = task
 
     def results(self) -> Iterator[Finished]:
         ray = self._ray
