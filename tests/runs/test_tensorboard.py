@@ -31,11 +31,29 @@ def test_a_row_gives_one_tag_per_number():
 def test_written_events_read_back_as_the_history(tmp_path):
     written = tb.write_history(str(tmp_path / "run"), HISTORY, ("steer", "brake", "throttle"))
     events = tb.read_scalars(str(tmp_path / "run"))
-    assert written == 10 + 11 == sum(len(v) for v in events.values())  # epoch 0 has no episode_return (NaN)
+    # epoch 0 has no episode_return (NaN); each epoch has its throughput
+    assert written == (10 + 1) + (11 + 1) == sum(len(v) for v in events.values())
     assert events["train/reward_per_step"] == [(200, 0.25), (400, 0.5)]
     assert events["train/episode_return"] == [(400, 40.0)]
     assert events["train/policy_std/brake"] == [(200, 1.0), (400, 0.75)]
     assert events["train/approx_kl"] == [(200, pytest.approx(0.01)), (400, pytest.approx(0.02))]  # float32 in the file
+
+
+def test_throughput_is_env_steps_per_second_so_far_as_sb3_and_cleanrl_log_it(tmp_path):
+    tb.write_history(str(tmp_path / "run"), HISTORY)
+    events = tb.read_scalars(str(tmp_path / "run"))
+    # 200 steps in 1.5 s, then 400 in 3.0 s (the clock runs on over the update): 133.3 and 133.3 steps per second
+    assert events["time/env_steps_per_second"] == [(200, pytest.approx(200 / 1.5)), (400, pytest.approx(400 / 3.0))]
+    assert tb.throughput({"epoch": 0, "train_loss": 1.0, "wall_time": 2.0}) is None  # cloning steps no env
+
+
+def test_a_run_without_a_bonus_does_not_log_one(tmp_path):
+    plain = [dict(row, bonus_per_step=0.0) for row in HISTORY]  # plain PPO: a zero in every epoch
+    tb.write_history(str(tmp_path / "ppo"), plain)
+    assert not [tag for tag in tb.read_scalars(str(tmp_path / "ppo")) if "bonus" in tag]
+    ibrl = [dict(row, bonus_per_step=b) for row, b in zip(HISTORY, (0.0, -0.25))]
+    tb.write_history(str(tmp_path / "ibrl"), ibrl)
+    assert tb.read_scalars(str(tmp_path / "ibrl"))["train/bonus_per_step"] == [(200, 0.0), (400, -0.25)]
 
 
 def test_writing_again_shows_each_step_once(tmp_path):
@@ -56,10 +74,10 @@ def test_a_task_result_without_its_history_gives_its_curves(tmp_path):
     assert not [tag for tag in events if "final" in tag]
 
 
-def test_igrl_train_writes_the_history_it_saves(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr("igrl_edu.cli.train.DEFAULT_DEMONSTRATIONS", 400)  # a quicker clone (5000 pairs otherwise)
+def test_igrl_train_writes_the_history_it_saves(tmp_path, capsys):
     out, events_dir = tmp_path / "run", tmp_path / "tb"
-    argv = ["train", "ibrl", "--env", FAKE, "--env-kwargs", SMALL, "--epochs", "2", "--steps-per-epoch", "200", "--quiet"]
+    argv = ["train", "ibrl", "--env", FAKE, "--env-kwargs", SMALL, "--epochs", "2", "--steps-per-epoch", "200",
+            "--clone.demonstrations", "400", "--quiet"]
     assert main([*argv, "--out", str(out), "--tensorboard", str(events_dir)]) == 0, capsys.readouterr().err
     history = json.loads((out / "history.json").read_text())["epochs"]
     events = tb.read_scalars(str(events_dir))
@@ -67,6 +85,9 @@ def test_igrl_train_writes_the_history_it_saves(tmp_path, capsys, monkeypatch):
         assert events[f"train/{key}"] == [(row["env_steps"], pytest.approx(row[key], rel=1e-6, abs=1e-30)) for row in history], key
     assert [v for _, v in events["train/policy_std/steer"]] == pytest.approx([row["policy_std"][0] for row in history])
     assert any(v != 0.0 for _, v in events["train/bonus_per_step"])  # eq. (6) at work
+    assert [step for step, _ in events["time/env_steps_per_second"]] == [row["env_steps"] for row in history]
+    assert [v for _, v in events["time/env_steps_per_second"]] == pytest.approx(
+        [row["env_steps"] / row["wall_time"] for row in history], rel=1e-6)
     # the clone it started from: a run of its own, beside the RL run, as in OUT/clone
     clone = json.loads((out / "clone" / "history.json").read_text())["epochs"]
     clone_events = tb.read_scalars(str(events_dir / "clone"))
@@ -75,6 +96,16 @@ def test_igrl_train_writes_the_history_it_saves(tmp_path, capsys, monkeypatch):
     proc = igrl(*argv, "--out", tmp_path / "again", "--tensorboard", events_dir)
     assert_one_line_error(proc, f"--tensorboard {str(events_dir)!r} is not empty", "choose a new directory")
     assert not (tmp_path / "again").exists()
+
+
+def test_igrl_train_ppo_logs_no_bonus(tmp_path):
+    events_dir = tmp_path / "tb"
+    proc = igrl("train", "ppo", "--env", FAKE, "--env-kwargs", SMALL, "--epochs", "2", "--steps-per-epoch", "100",
+                "--quiet", "--out", tmp_path / "run", "--tensorboard", events_dir)
+    assert proc.returncode == 0, proc.stderr
+    tags = tb.read_scalars(str(events_dir))
+    assert "train/reward_per_step" in tags and "time/env_steps_per_second" in tags
+    assert not [tag for tag in tags if "bonus" in tag]
 
 
 def test_without_tensorboard_the_option_is_one_line(tmp_path, monkeypatch, capsys):
