@@ -19,6 +19,7 @@ from igrl_edu.envs.camera import DashboardCameraConfig
 from igrl_edu.envs.car_physics import Car, CarParams
 from igrl_edu.envs.common import (
     check_and_clip_action,
+    check_open,
     check_image_shape,
     check_state_dict,
     driving_action_space,
@@ -300,9 +301,11 @@ class CarWorldEnv(gym.Env):
         self._offset = 0.0
         self._road_heading = 0.0
         self._reset_done = False
+        self._closed = False  # close() was called: reset, step and render refuse
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        check_open(self, "reset", self._closed)
         super().reset(seed=seed)
         options = {} if options is None else options
         unknown = set(options) - {"spawn_index"}
@@ -330,7 +333,8 @@ class CarWorldEnv(gym.Env):
         return self._observe(car), info
 
     def step(self, action):
-        if not self._reset_done:
+        if not self._reset_done:  # (close() clears it: one check on the hot path)
+            check_open(self, "step", self._closed)
             raise RuntimeError("call reset() before step(): the episode has not started")
         steer, brake, throttle = a = check_and_clip_action(action)
         self.car.step(steer, brake, throttle)
@@ -407,6 +411,7 @@ class CarWorldEnv(gym.Env):
 
     # ------------------------------------------------------------------ rendering
     def render(self):
+        check_open(self, "render", self._closed)
         if self.render_mode is None:
             gym.logger.warn(
                 "render() was called without a render_mode; make the env with "
@@ -420,3 +425,4 @@ class CarWorldEnv(gym.Env):
 
     def close(self):
         self._renderer.close()
+        self._closed, self._reset_done = True, False

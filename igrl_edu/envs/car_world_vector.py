@@ -34,7 +34,7 @@ from igrl_edu.envs.camera import DashboardCameraConfig
 from igrl_edu.envs.car_fleet import CarFleet
 from igrl_edu.envs.car_physics import CarParams
 from igrl_edu.envs.car_world import INITIAL_SPEED_RANGE, STATE_KEYS, CarWorldEnv, progress
-from igrl_edu.envs.common import ACTION_HIGH, ACTION_LOW, check_state_dict, generator_from_state, generator_state
+from igrl_edu.envs.common import ACTION_HIGH, ACTION_LOW, check_open, check_state_dict, generator_from_state, generator_state
 from igrl_edu.envs.observations import CarState
 from igrl_edu.envs.render import CarWorldRenderer
 from igrl_edu.envs.rewards import lane_reward, paper_reward_with_terms
@@ -198,6 +198,7 @@ class CarWorldVectorEnv(VectorEnv):
     # ------------------------------------------------------------------ API
     def reset(self, *, seed=None, options: dict | None = None):
         """Reset every car (or those of ``options["reset_mask"]``): (obs, info), info with ``_`` masks."""
+        check_open(self, "reset", self.closed)
         n = self.num_envs
         if seed is None:
             seeds = [None] * n
@@ -249,7 +250,8 @@ class CarWorldVectorEnv(VectorEnv):
 
     def step(self, actions):
         """One step of every car: (obs, rewards, terminations, truncations, info), SAME_STEP autoreset."""
-        if not all(self._reset_done):
+        if not all(self._reset_done):  # (close() clears them: one check on the hot path)
+            check_open(self, "step", self.closed)
             waiting = [i for i, done in enumerate(self._reset_done) if not done]
             raise RuntimeError(f"call reset() before step(): the episodes of cars {waiting} have not started")
         n, every = self.num_envs, self._every
@@ -399,10 +401,17 @@ class CarWorldVectorEnv(VectorEnv):
     # ------------------------------------------------------------------ rendering
     def render(self):
         """A tuple of one ``rgb_array`` frame per car (None without a render mode, as gymnasium)."""
+        check_open(self, "render", self.closed)
         if self.render_mode is None:
             return None
         frame = self._renderer.frame_at
         return tuple(frame(x, y, angle) for angle, x, y, *_ in self.fleet.motion_rows())
+
+
+    def close_extras(self, **kwargs) -> None:
+        """What ``close()`` releases; afterwards reset, step and render refuse (``self.closed``)."""
+        self._reset_done = [False] * self.num_envs
+        self._renderer.close()
 
 
 def _rows(columns: dict, rows: np.ndarray) -> dict:

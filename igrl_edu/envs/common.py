@@ -75,6 +75,18 @@ def check_image_shape(image_shape, channels: int | None = None) -> tuple:
     return dims
 
 
+# ---------------------------------------------------------------------- after close()
+def check_open(env, call: str, closed: bool) -> None:
+    """A ``RuntimeError`` when ``env`` is used (``call``: "step", "reset", "render") after ``close()``.
+
+    Gymnasium leaves a closed env's behaviour undefined; ours say so instead of quietly going on
+    (a loop that closed its env too early would otherwise keep stepping a world without a window).
+    """
+    if closed:
+        raise RuntimeError(f"{type(env).__name__}.{call}() after close(): make a new environment "
+                           "(gym.make) to go on")
+
+
 # ---------------------------------------------------------------------- state snapshots
 def check_state_dict(state, env_id: str, keys) -> None:
     """A one-line ``ValueError`` unless ``state`` is a snapshot of ``env_id`` with ``keys``."""

@@ -10,6 +10,7 @@ from gymnasium import spaces
 from igrl_edu.envs import FAKE_CARLA_ID
 from igrl_edu.envs.common import (
     check_and_clip_action,
+    check_open,
     check_image_shape,
     check_state_dict,
     driving_action_space,
@@ -113,18 +114,21 @@ class FakeCarlaEnv(gym.Env):
         self.observation_space = spaces.Box(0.0, 1.0, shape=image_shape, dtype=np.float32)
         self.action_space = driving_action_space()
         self._obs: Optional[np.ndarray] = None
+        self._closed = False  # close() was called: reset, step and render refuse
 
     def _random_image(self) -> np.ndarray:
         # C_0 and C: a fresh image, independent of the past and of the action.
         return self.np_random.random(self.image_shape, dtype=np.float32)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        check_open(self, "reset", self._closed)
         super().reset(seed=seed)
         self._obs = self._random_image()
         return self._obs, {}
 
     def step(self, action):
-        if self._obs is None:
+        if self._obs is None:  # (close() clears it: one check on the hot path)
+            check_open(self, "step", self._closed)
             raise RuntimeError("call reset() before step()")
         reward, terms = paper_reward_with_terms(check_and_clip_action(action))  # eq. (8)
         self._obs = self._random_image()
@@ -149,7 +153,11 @@ class FakeCarlaEnv(gym.Env):
         self._obs = image
 
     def render(self):
+        check_open(self, "render", self._closed)
         if self.render_mode != "rgb_array" or self._obs is None:
             return None
         img = self._obs[:3] if self._obs.shape[0] >= 3 else np.repeat(self._obs[:1], 3, axis=0)
         return (np.transpose(img, (1, 2, 0)) * 255).astype(np.uint8)
+
+    def close(self):
+        self._obs, self._closed = None, True
