@@ -104,6 +104,9 @@ def _parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
                           '(pip install ".[cluster]"; a Ray cluster exchanges pickles: use only one you trust)')
     rep.add_argument("--address", help="ray: the cluster to run on, HOST:PORT of its head node or auto (the one 'ray start' "
                                        "started on this machine); default: a new Ray instance on this machine")
+    rep.add_argument("--connect-timeout", type=float, metavar="S",
+                     help="ray with --address: seconds to wait for the cluster to join (default 60); nothing listening "
+                          "there fails at once, a port that does not answer as Ray's GCS does within 10 s")
     rep.add_argument("--gpus-per-task", type=float, default=1.0, metavar="F",
                      help="ray with --device cuda: GPUs each task asks for, in (0, 1]; 0.5 runs two tasks to a GPU (default 1)")
     rep.add_argument("--tensorboard", metavar="TB",

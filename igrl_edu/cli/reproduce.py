@@ -44,7 +44,8 @@ def cmd_reproduce(args) -> int:
 
 def executor_options(args) -> dict:
     """``--address`` and ``--gpus-per-task``, for the executor that takes them (ray)."""
-    given = [opt for opt, default in (("address", None), ("gpus_per_task", 1.0)) if getattr(args, opt) != default]
+    given = [opt for opt, default in (("address", None), ("gpus_per_task", 1.0), ("connect_timeout", None))
+             if getattr(args, opt) != default]
     if args.executor != "ray":
         if given:
             raise UsageError(f"--{given[0].replace('_', '-')} is for --executor ray; the local executor runs on this machine")
@@ -53,4 +54,11 @@ def executor_options(args) -> dict:
         raise UsageError(f"--gpus-per-task must be in (0, 1] (a fraction shares a GPU between tasks); got {args.gpus_per_task:g}")
     if args.device != "cuda" and "gpus_per_task" in given:
         raise UsageError("--gpus-per-task is for --device cuda; on the CPU each task asks Ray for 1 CPU")
-    return {"address": args.address, "gpus_per_task": args.gpus_per_task}
+    if args.connect_timeout is not None and args.address is None:
+        raise UsageError("--connect-timeout is for --address (the cluster to connect to); a Ray started here needs none")
+    if args.connect_timeout is not None and not args.connect_timeout > 0:
+        raise UsageError(f"--connect-timeout must be a number of seconds > 0; got {args.connect_timeout:g}")
+    options = {"address": args.address, "gpus_per_task": args.gpus_per_task}
+    if args.connect_timeout is not None:
+        options["connect_timeout"] = args.connect_timeout
+    return options

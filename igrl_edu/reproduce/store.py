@@ -98,6 +98,7 @@ class ResultStore:
         if resume and not (compatible and not force):
             raise ResultsExist(f"--resume: --out {out!r} holds no reproduction of these settings to resume")
         resumed = compatible and not force
+        self.created = not os.path.exists(out)  # discard() removes a folder this run made
         os.makedirs(self.tasks_dir, exist_ok=True)
         if not resumed:
             write_json(self.run_path, {"settings": settings, "tasks": [t.key for t in tasks], "sessions": []})
@@ -131,10 +132,14 @@ class ResultStore:
                     os.remove(os.path.join(self.tasks_dir, name))
 
     def discard(self) -> None:
-        """Undo ``prepare`` of a new run that ran nothing: run.json and the empty tasks/ go."""
+        """Undo ``prepare`` of a new run that ran nothing: run.json and the empty tasks/ go, and DIR
+        itself where ``prepare`` made it."""
         self.clear()
         with contextlib.suppress(OSError):
             os.rmdir(self.tasks_dir)
+        if getattr(self, "created", False):
+            with contextlib.suppress(OSError):
+                os.rmdir(self.out_dir)
 
     def save(self, task, result: dict) -> None:
         write_json(self.task_path(task), {"task": asdict(task), "result": result})

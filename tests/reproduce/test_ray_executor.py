@@ -73,7 +73,7 @@ def test_a_gpu_task_on_a_cluster_without_gpus_is_refused_at_once(ray_address, tm
     with pytest.raises(ExecutorUnavailable, match="has no GPU"):
         driver.reproduce(("real-carla",), preset="tiny", seeds=1, device="cuda", out_dir=str(tmp_path / "out"),
                             executor="ray", log=lambda s: None)
-    assert os.listdir(tmp_path / "out") == []
+    assert not (tmp_path / "out").exists()
 
 
 def _without_wall_times(obj):

@@ -13,15 +13,17 @@ from typing import Optional
 
 from igrl_edu.reproduce.executors.base import Executor, ExecutorUnavailable
 from igrl_edu.reproduce.executors.local import local_executor
-from igrl_edu.reproduce.executors.ray import RAY_MISSING, RayExecutor
+from igrl_edu.reproduce.executors.ray import CONNECT_TIMEOUT_S, RAY_MISSING, RayExecutor
 
 
 def ray_executor(workers: Optional[int], threads: int = 1, in_process: bool = True, device: str = "cpu",
-                 n_tasks: int = 1, address: Optional[str] = None, gpus_per_task: float = 1.0) -> Executor:
+                 n_tasks: int = 1, address: Optional[str] = None, gpus_per_task: float = 1.0,
+                 connect_timeout: float = CONNECT_TIMEOUT_S) -> Executor:
     """Ray (``executors.ray``): each task asks for 1 CPU and, with ``device`` "cuda", ``gpus_per_task`` GPUs,
     and runs ``threads`` torch threads. ``in_process`` is the local executor's.
     """
-    return RayExecutor(address, gpus_per_task if device == "cuda" else 0.0, workers, threads=threads)
+    return RayExecutor(address, gpus_per_task if device == "cuda" else 0.0, workers, threads=threads,
+                       connect_timeout=connect_timeout)
 
 
 #: ``igrl reproduce --executor NAME``: factories ``(workers, threads, in_process, device, n_tasks, **options) -> Executor``.

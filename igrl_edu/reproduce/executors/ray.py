@@ -12,7 +12,9 @@ import contextlib
 import logging
 import os
 import signal
+import socket
 import threading
+import time
 from collections import deque
 from typing import Iterator, Optional
 
@@ -22,6 +24,15 @@ from igrl_edu.runs.files import signals_ignored
 #: What ``--executor ray`` says where Ray is not installed.
 RAY_MISSING = 'the ray executor needs Ray, which is not installed: pip install ".[cluster]"'
 RETRIES = 3  # a task whose worker process or node died is run again this many times (Ray's default)
+#: Seconds to wait for a TCP connection to ``address`` before ``ray.init`` is tried at all.
+PROBE_TIMEOUT_S = 10.0
+#: Seconds ``ray.init`` may take to join the cluster at ``address`` (``--connect-timeout``): Ray's own
+#: client retries "Failed to connect to GCS" for ever, and would never return nor raise.
+CONNECT_TIMEOUT_S = 60.0
+#: What to check when no cluster answers at an address.
+WHAT_TO_CHECK = ("check that the cluster's head node runs ('ray status' there), that HOST:PORT is its GCS "
+                 "address ('ray start --head --port=6379' listens on 6379; the dashboard's 8265 is not it) and that "
+                 "no firewall is in between; or leave --address out to run Ray on this machine")
 
 
 def _import_ray():
@@ -51,6 +62,121 @@ def _ray_task(fn, task, version: str, threads: int = 1):
     return done.result, done.error
 
 
+def split_address(address: str) -> tuple:
+    """("host", port) of "HOST:PORT" ("[::1]:6379" too); an ``ExecutorUnavailable`` if it is not one."""
+    host, sep, port = address.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ExecutorUnavailable(f"--address {address}: expected HOST:PORT (the head node's, e.g. 10.0.0.5:6379) or auto")
+    return host, int(port)
+
+
+def check_listening(address: str, ray=None, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """Fail at once, in one line, where nothing accepts a connection at ``address`` ("auto": the
+    cluster that ``ray start`` recorded on this machine), instead of letting Ray retry for ever."""
+    target = address
+    if address == "auto":
+        try:  # where Ray itself would look: RAY_ADDRESS, or the cluster 'ray start' recorded here
+            from ray._private.services import canonicalize_bootstrap_address_or_die
+
+            target = canonicalize_bootstrap_address_or_die("auto")
+        except ImportError:  # another Ray: let ray.init find it (and _init_within bound the wait)
+            return
+        except Exception as err:  # noqa: BLE001 -- Ray's own "no running Ray instance" ConnectionError
+            raise ExecutorUnavailable(f"--address auto: no Ray cluster found on this machine ({_first_line(err)}); "
+                                      "start one with 'ray start --head', or leave --address out") from None
+    host, port = split_address(target)
+    try:
+        connection = socket.create_connection((host, port), timeout=timeout)
+    except socket.gaierror as err:
+        raise ExecutorUnavailable(f"--address {address}: cannot resolve the host {host!r} ({err.strerror}); "
+                                  f"{WHAT_TO_CHECK}") from None
+    except (socket.timeout, TimeoutError):
+        raise ExecutorUnavailable(f"--address {address}: no Ray cluster answers there (no connection within "
+                                  f"{timeout:g} s); {WHAT_TO_CHECK}") from None
+    except ConnectionRefusedError:
+        raise ExecutorUnavailable(f"--address {address}: no Ray cluster answers there (connection refused); "
+                                  f"{WHAT_TO_CHECK}") from None
+    except OSError as err:
+        raise ExecutorUnavailable(f"--address {address}: no Ray cluster answers there ({err.strerror or err}); "
+                                  f"{WHAT_TO_CHECK}") from None
+    with connection:
+        if os.environ.get("RAY_USE_TLS", "0").lower() in ("0", "false", ""):  # a TLS cluster: ray.init's to judge
+            _check_grpc(connection, address, timeout)
+
+
+#: The client preface of HTTP/2 (RFC 9113, sec. 3.4), which gRPC, and so Ray's GCS, speaks.
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
+HTTP2_SETTINGS = 0x4  # the frame type a server must send first
+
+
+def _check_grpc(connection: socket.socket, address: str, timeout: float) -> None:
+    """The server at ``connection`` answers HTTP/2's client preface with a SETTINGS frame, as Ray's
+    GCS (a gRPC server) does; a port of something else stays silent or answers otherwise, and
+    Ray's own client would retry it for ever, logging from a thread of its own."""
+    try:
+        connection.settimeout(timeout)
+        connection.sendall(HTTP2_PREFACE)
+        header = b""
+        while len(header) < 9:  # a frame header: length (3 bytes), type, flags, stream id (4)
+            chunk = connection.recv(9 - len(header))
+            if not chunk:
+                break
+            header += chunk
+    except (socket.timeout, TimeoutError):
+        raise ExecutorUnavailable(f"--address {address}: no Ray cluster answered within {timeout:g} s (something "
+                                  f"accepts connections there, but does not speak gRPC as Ray's GCS does); "
+                                  f"{WHAT_TO_CHECK}") from None
+    except OSError:  # reset or closed on the preface: not gRPC
+        header = b""
+    if len(header) < 9 or header[3] != HTTP2_SETTINGS:
+        raise ExecutorUnavailable(f"--address {address}: what answers there is no Ray cluster (it does not speak "
+                                  f"gRPC as Ray's GCS does); {WHAT_TO_CHECK}")
+
+
+class _NotMainThreadWarning(logging.Filter):
+    """Drops Ray's "SIGTERM handler is not set ..." warning: _init_within joins from a thread on
+    purpose, and the command keeps its own SIGTERM handler anyway."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "SIGTERM handler is not set" not in record.getMessage()
+
+
+def _init_within(ray, timeout: float, address: str, options: dict) -> None:
+    """``ray.init(address=...)`` in a thread of its own, given ``timeout`` seconds to join the cluster.
+
+    Something that accepts connections but is no Ray cluster (another service's port) would keep
+    ``ray.init`` retrying for ever, with no exception to catch and no Ctrl-C handled meanwhile.
+    After the timeout the thread is left to the process's exit (it is a daemon), and the
+    command says in one line what to check.
+    """
+    outcome: list = []
+
+    def join():
+        try:
+            ray.init(address=address, **options)
+            outcome.append(None)
+        except BaseException as err:  # noqa: BLE001 -- handed to the caller's thread
+            outcome.append(err)
+
+    worker_log = logging.getLogger("ray._private.worker")
+    quiet = _NotMainThreadWarning()
+    worker_log.addFilter(quiet)
+    try:
+        thread = threading.Thread(target=join, name="ray-init", daemon=True)
+        thread.start()
+        deadline = time.monotonic() + timeout
+        while thread.is_alive() and time.monotonic() < deadline:
+            thread.join(0.2)  # short waits, so that Ctrl-C is handled while it connects
+    finally:
+        worker_log.removeFilter(quiet)
+    if not outcome:
+        raise ExecutorUnavailable(f"--address {address}: no Ray cluster answered within {timeout:g} s (something "
+                                  f"accepts connections there, but not as Ray's GCS does); {WHAT_TO_CHECK}")
+    if outcome[0] is not None:
+        raise outcome[0]
+
+
 class RayExecutor(Executor):
     """Each submitted task one Ray task asking for 1 CPU and ``gpus_per_task`` GPUs.
 
@@ -66,13 +192,15 @@ class RayExecutor(Executor):
         workers: at most this many tasks submitted to Ray at once; None: all of them, and Ray
             starts each as resources free up (in the order submitted, for tasks that ask alike).
         threads: torch threads of each task (1: the networks are small).
+        connect_timeout: seconds to wait for the cluster at ``address`` to answer; then an
+            ``ExecutorUnavailable`` that says what to check (nothing listening there fails at once).
 
     A task that raises comes back with its traceback; one whose worker or node died is run again
     up to ``RETRIES`` times, then comes back as failed.
     """
 
     def __init__(self, address: Optional[str] = None, gpus_per_task: float = 0.0, workers: Optional[int] = None,
-                 threads: int = 1, **init_options):
+                 threads: int = 1, connect_timeout: float = CONNECT_TIMEOUT_S, **init_options):
         if isinstance(gpus_per_task, bool) or not isinstance(gpus_per_task, (int, float)) or not 0 <= gpus_per_task <= 1:
             raise ValueError(f"gpus per task must be a number in [0, 1] (a fraction shares a GPU); got {gpus_per_task!r}")
         if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
@@ -81,6 +209,7 @@ class RayExecutor(Executor):
 
         self._ray = _import_ray()
         self.address, self.gpus_per_task, self.workers, self.threads = address, float(gpus_per_task), workers, threads
+        self.connect_timeout = float(connect_timeout)
         self._version = igrl_edu.__version__
         self._queue: deque = deque()
         self._running: dict = {}  # ObjectRef -> task
@@ -104,7 +233,10 @@ class RayExecutor(Executor):
             if self.address is None:
                 self._ray.init(address="local", **quiet, **init_options)  # a new instance, never a cluster found by chance
             else:
-                self._ray.init(address=self.address, **quiet)
+                check_listening(self.address, self._ray, timeout=min(PROBE_TIMEOUT_S, self.connect_timeout))
+                _init_within(self._ray, self.connect_timeout, self.address, quiet)
+        except ExecutorUnavailable:
+            raise
         except Exception as err:  # noqa: BLE001 -- Ray raises plain Exception too (a node that timed out starting)
             if self._ray.is_initialized():
                 self._ray.shutdown()
