@@ -21,19 +21,83 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-# Two-sided 95% Student-t critical values t_{0.975, df} for df = 1..30 (beyond: ~normal).
-_T975 = [
-    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
-    2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
-    2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
-]
+def incomplete_beta(x: float, a: float, b: float) -> float:
+    """I_x(a, b), the regularized incomplete beta function, for 0 <= x <= 1 and a, b > 0.
+
+    I_x(a, b) = x^a (1 - x)^b / (a B(a, b)) * 1 / (1 + d_1 / (1 + d_2 / (1 + ...))), the continued
+    fraction with d_{2m+1} = -(a + m)(a + b + m) x / ((a + 2m)(a + 2m + 1)) and
+    d_{2m} = m (b - m) x / ((a + 2m - 1)(a + 2m)), evaluated from the front (Lentz's method). It
+    converges quickly for x < (a + 1) / (a + b + 2); above, I_x(a, b) = 1 - I_{1-x}(b, a).
+    """
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    if x > (a + 1.0) / (a + b + 2.0):
+        return 1.0 - incomplete_beta(1.0 - x, b, a)
+    log_front = a * math.log(x) + b * math.log1p(-x) - (math.lgamma(a) + math.lgamma(b) - math.lgamma(a + b)) - math.log(a)
+    tiny = 1e-300  # keeps Lentz's ratios away from a division by zero
+    c, d, fraction = tiny, 0.0, tiny  # 0 + 1 / (1 + d_1 / (1 + ...)), built term by term
+    for k in range(2000):
+        m = k // 2
+        if k == 0:
+            term = 1.0  # the leading 1
+        elif k % 2:
+            term = -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))
+        else:
+            term = m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m))
+        d = 1.0 + term * d
+        d = 1.0 / (d if abs(d) > tiny else tiny)
+        c = 1.0 + term / c
+        c = c if abs(c) > tiny else tiny
+        fraction *= c * d
+        if k and abs(c * d - 1.0) < 1e-15:
+            break
+    return math.exp(log_front) * fraction
+
+
+def t_cdf(t: float, df: float) -> float:
+    """P(T <= t) for Student's t with ``df`` degrees of freedom: 1 - I_{df/(df+t^2)}(df/2, 1/2) / 2 for t >= 0."""
+    tail = 0.5 * incomplete_beta(df / (df + t * t), df / 2.0, 0.5)
+    return 1.0 - tail if t >= 0 else tail
+
+
+def t_quantile(p: float, df: float) -> float:
+    """t_{p, df}: the t with P(T <= t) = p, for any df > 0 (no table, no normal approximation).
+
+    ``t_cdf`` is increasing in t: bracket the root, then halve the bracket until it is as narrow
+    as a float allows. t_{1-p} = -t_p.
+
+    >>> round(t_quantile(0.975, 31), 6)
+    2.039513
+    """
+    if not (0.0 < p < 1.0):
+        raise ValueError(f"a probability p in (0, 1) was expected; got {p!r}")
+    if not df > 0:
+        raise ValueError(f"degrees of freedom df > 0 were expected; got {df!r}")
+    if p < 0.5:
+        return -t_quantile(1.0 - p, df)
+    if p == 0.5:
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while t_cdf(hi, df) < p:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        if t_cdf(mid, df) < p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
 
 
 def t_critical_95(df: int) -> float:
-    """t_{0.975, df}: the half-width multiplier of a two-sided 95% interval."""
+    """t_{0.975, df}: the half-width multiplier of a two-sided 95% interval (NaN for df < 1)."""
     if df < 1:
         return float("nan")
-    return _T975[df - 1] if df <= len(_T975) else 1.96
+    return t_quantile(0.975, df)
 
 
 def mean_ci(values, axis: int = 0) -> tuple:

@@ -1,4 +1,6 @@
 """Statistics over seeds by hand: means and 95% intervals, first crossings, medians with censored seeds."""
+import math
+
 import pytest
 
 from igrl_edu.experiments.stats import (
@@ -8,18 +10,43 @@ from igrl_edu.experiments.stats import (
     intervals_separate,
     mean_ci,
     t_critical_95,
+    t_quantile,
 )
 
 
 def test_mean_ci_by_hand():
     # mean 2, s = 1, n = 3: half-width = t_{0.975,2} * 1 / sqrt(3) = 4.303 / 1.732 = 2.484
     m, h = mean_ci([1.0, 2.0, 3.0])
-    assert m == 2.0 and h == pytest.approx(4.303 / 3**0.5)
-    assert t_critical_95(4) == 2.776
+    assert m == 2.0 and h == pytest.approx(4.302653 / 3**0.5, rel=1e-6)
     assert first_epoch_reaching([0.1, 0.95, 0.2, 0.96, 0.97], 0.9) == 1
     assert first_epoch_reaching([0.1, 0.95, 0.2, 0.96, 0.97], 0.9, window=2) == 4
     assert first_epoch_reaching([0.1], 0.9) is None
     assert intervals_separate((1.0, 0.1), (2.0, 0.1)) and not intervals_separate((1.0, 0.6), (2.0, 0.6))
+
+
+def test_t_quantile_in_closed_form_for_one_and_two_degrees_of_freedom():
+    # df = 1 is the Cauchy distribution: F(t) = 1/2 + atan(t)/pi, so t_p = tan(pi (p - 1/2)).
+    # df = 2: F(t) = 1/2 + t / (2 sqrt(2 + t^2)), so t_p = (2p - 1) sqrt(2 / (4 p (1 - p))):
+    # p = 0.975: 0.95 * sqrt(2 / 0.0975) = 0.95 * 4.529108 = 4.302653.
+    assert t_quantile(0.975, 1) == pytest.approx(math.tan(0.475 * math.pi), rel=1e-10)  # 12.706205
+    assert t_quantile(0.975, 2) == pytest.approx(0.95 * math.sqrt(2 / 0.0975), rel=1e-10)
+    assert t_quantile(0.9, 2) == pytest.approx(0.8 * math.sqrt(2 / 0.36), rel=1e-10)  # 1.885618
+    assert t_quantile(0.5, 7) == 0.0
+    assert t_quantile(0.025, 5) == pytest.approx(-t_quantile(0.975, 5), rel=1e-12)  # symmetric about 0
+
+
+@pytest.mark.parametrize("df, published", [(3, 3.182446), (4, 2.776445), (10, 2.228139), (30, 2.042272),
+                                           (31, 2.039513), (40, 2.021075), (99, 1.984217), (1000, 1.962339),
+                                           (10**7, 1.959964)])
+def test_t_critical_95_matches_published_values_past_30_degrees_of_freedom(df, published):
+    # the old table stopped at df = 30 and used 1.96 beyond: 2-4 % too narrow from 31 to 99 seeds
+    assert t_critical_95(df) == pytest.approx(published, abs=2e-6)
+
+
+@pytest.mark.parametrize("p, df", [(0.0, 3), (1.0, 3), (0.5, 0), (0.5, -1), (float("nan"), 3)])
+def test_t_quantile_refuses_what_has_no_quantile(p, df):
+    with pytest.raises(ValueError, match="expected"):
+        t_quantile(p, df)
 
 
 def test_median_when_the_middle_seed_reached():
