@@ -19,9 +19,10 @@ dependency is installed.
 from __future__ import annotations
 
 import os
-import shutil
 from pathlib import Path
 from typing import List, Optional, Tuple, Union
+
+from igrl_edu.runs.files import atomic
 
 # Which notebooks a student gets, relative to ``notebooks/``.
 LESSON_PATTERNS = ("0*.ipynb", "homework/*.ipynb")
@@ -110,6 +111,7 @@ def copy_lessons(dest: Union[str, Path], overwrite: bool = False, source: Option
     for rel in files + [Path(name) for name in LESSON_DOCUMENTS]:
         target = dest / rel
         os.makedirs(target.parent, exist_ok=True)
-        shutil.copyfile(source / rel, target)
+        data = (source / rel).read_bytes()
+        atomic(str(target), lambda f: f.write(data))  # a symlink at target is replaced, never written through
         written.append(target)
     return written

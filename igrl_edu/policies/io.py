@@ -30,7 +30,8 @@ def checkpoint(policy: GaussianPolicy) -> dict:
     }
 
 
-def save_policy(policy: GaussianPolicy, path: PathLike) -> None:
+def save_policy(policy: GaussianPolicy, path) -> None:
+    """Write ``policy`` to ``path``: a file name, or a binary file open for writing."""
     torch.save(checkpoint(policy), path)
 
 

@@ -1,6 +1,6 @@
 """Files that are never half-written, and JSON read back with one-line errors.
 
-Every file is written to a temporary name and renamed (``atomic``): an interrupted write leaves
+Every file is written to a new temporary file of a random name and renamed (``atomic``): an interrupted write leaves
 the old file or none, never half of one. ``signals_ignored`` keeps a second Ctrl-C from
 breaking a save in the middle of several files. Reading (``read_json``) fails with a
 ``RecordError`` whose one line names the file and what was expected.
@@ -11,8 +11,9 @@ import contextlib
 import json
 import os
 import signal
+import tempfile
 import threading
-from typing import Callable
+from typing import BinaryIO, Callable
 
 
 #: The signals that stop a command after it saved what finished: Ctrl-C, ``kill``/``timeout``/a
@@ -24,25 +25,35 @@ class RecordError(ValueError):
     """A saved file that cannot be used; the message names it and what was expected."""
 
 
-def atomic(path: str, write: Callable[[str], None]) -> None:
-    """``write(tmp)`` then rename tmp to ``path``: a reader never sees a half-written file."""
-    tmp = f"{path}.tmp-{os.getpid()}"
+def atomic(path: str, write: Callable[[BinaryIO], None]) -> None:
+    """``write(file)`` into a new temporary file beside ``path``, then rename it to ``path``: a reader
+    never sees a half-written file.
+
+    The temporary file is made by ``tempfile.mkstemp`` (a random name, created with O_EXCL, so a
+    file or symlink planted in the folder is never opened nor followed) and written through its
+    descriptor; the rename replaces ``path`` itself, a symlink there included, never what it points to.
+    """
+    folder, name = os.path.split(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
     try:
-        write(tmp)
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600, as open() would have made it
         os.replace(tmp, path)
     finally:
-        if os.path.exists(tmp):
+        if os.path.lexists(tmp):
             os.remove(tmp)
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_text(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` atomically."""
-
-    def write(tmp: str) -> None:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-
-    atomic(path, write)
+    """Write ``text`` to ``path`` atomically (UTF-8)."""
+    atomic(path, lambda f: f.write(text.encode("utf-8")))
 
 
 def write_json(path: str, obj) -> None:

@@ -43,12 +43,12 @@ def write_run(out_dir: str, result: Any, overwrite: bool = False, record: Option
         raise FileExistsError(f"{out_dir!r} already exists and is not empty; choose a new directory "
                               "(or pass overwrite=True)")
     os.makedirs(out_dir, exist_ok=True)
-    atomic(os.path.join(out_dir, POLICY_FILE), lambda path: save_policy(result.policy, path))
+    atomic(os.path.join(out_dir, POLICY_FILE), lambda f: save_policy(result.policy, f))
     if result.value_fn is not None:
-        atomic(os.path.join(out_dir, VALUE_FILE), lambda path: torch.save(
-            {k: v.detach().cpu() for k, v in result.value_fn.state_dict().items()}, path))
+        atomic(os.path.join(out_dir, VALUE_FILE), lambda f: torch.save(
+            {k: v.detach().cpu() for k, v in result.value_fn.state_dict().items()}, f))
     if result.checkpoint is not None:
-        atomic(os.path.join(out_dir, TRAINER_FILE), lambda path: torch.save(result.checkpoint, path))
+        atomic(os.path.join(out_dir, TRAINER_FILE), lambda f: torch.save(result.checkpoint, f))
     write_json(os.path.join(out_dir, HISTORY_FILE),
                {"interrupted": result.interrupted, "stage": result.stage, "epochs": result.history})
     write_json(os.path.join(out_dir, CONFIG_FILE), {**config_to_dict(result.config), **(record or {})})
