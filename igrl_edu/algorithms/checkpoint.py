@@ -241,7 +241,11 @@ def restore(state: dict, modules: dict, optimizer, generator, runner) -> int:
         raise ValueError(f"this run was saved by another igrl_edu (snapshot version {state.get('version')!r}, "
                          f"expected {SNAPSHOT_VERSION}); it cannot be resumed")
     for name, module in modules.items():
-        module.load_state_dict(state["modules"][name])
+        try:
+            module.load_state_dict(state["modules"][name])
+        except (RuntimeError, KeyError) as err:  # another architecture: size mismatches, missing keys
+            raise ValueError(f"the snapshot's {name} does not fit this run's network (a trainer.pt of another "
+                             f"architecture?): {str(err).splitlines()[-1].strip() or type(err).__name__}") from None
     optimizer.load_state_dict(state["optimizer"])
     set_runner_state(runner, state["runner"])
     set_rng_state(state["rng"], generator)

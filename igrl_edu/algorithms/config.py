@@ -22,6 +22,8 @@ import numpy as np
 ARCHITECTURES = ("auto", "mlp", "cil", "small_cnn")
 #: MLP nonlinearities.
 ACTIVATIONS = ("tanh", "relu")
+#: The widest hidden layer a config accepts (``policies.networks.MAX_WIDTH``, where the network is built, says the same).
+MAX_WIDTH = 4096
 DEVICES = ("cpu", "cuda")
 #: Seeds must fit every generator that they seed (NumPy, torch, gymnasium).
 MAX_SEED = 2**32 - 1
@@ -141,7 +143,8 @@ class NetworkConfig:
 
     def __post_init__(self):
         check_choice(self, "arch", ARCHITECTURES)
-        check_sizes(self, "hidden")
+        if any(h > MAX_WIDTH for h in check_sizes(self, "hidden")):  # a width chooses an allocation's size
+            raise ValueError(f"{_where(self, 'hidden')} widths must be at most {MAX_WIDTH}; got {self.hidden!r}")
         check_choice(self, "activation", ACTIVATIONS)
         check_real(self, "init_log_std", -20.0, 2.0)
         check_bool(self, "obs_norm")

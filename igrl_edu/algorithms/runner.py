@@ -338,6 +338,20 @@ class EpisodeRecorder:
                 self._open[i] = self._empty(info, i)
 
 
+#: Steps one evaluation episode may take in an env without a time limit before evaluate_policy gives up.
+EPISODE_STEPS_WITHOUT_LIMIT = 100_000
+
+
+def episode_limit(venv) -> Optional[int]:
+    """The time limit (steps) of the episodes of ``venv``, as its spec registers it; None where there is none."""
+    specs = [getattr(venv, "spec", None)] + [getattr(e, "spec", None) for e in getattr(venv, "envs", [])[:1]]
+    for spec in specs:
+        limit = getattr(spec, "max_episode_steps", None)
+        if limit:
+            return int(limit)
+    return None
+
+
 def evaluate_policy(
     env: EnvLike,
     policy: GaussianPolicy,
@@ -345,7 +359,7 @@ def evaluate_policy(
     deterministic: bool = True,
     seed: int = 0,
     env_kwargs: Optional[dict] = None,
-    max_steps: int = 100_000,
+    max_steps: Optional[int] = None,
 ) -> dict:
     """Run whole episodes with ``policy``; return their mean/std return, reward per step and mean action.
 
@@ -355,7 +369,9 @@ def evaluate_policy(
         episodes: how many episodes, one after the other.
         deterministic: drive with the mean action mu(x) (default) instead of sampling a ~ pi.
         seed: the reset seed of the first episode.
-        max_steps: give up (with an error) if the episodes have not ended after this many steps.
+        max_steps: give up (with an error) if the episodes have not ended after this many steps;
+            None: ``episodes`` times the env's time limit (``EPISODE_STEPS_WITHOUT_LIMIT`` each
+            for an env without one), so that any number of episodes of a time-limited env ends.
     """
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1; got {episodes!r}")
@@ -369,6 +385,8 @@ def evaluate_policy(
         runner = Runner(venv, policy.obs_norm, policy.device)
         runner.reset(seed=seed)
         recorder = EpisodeRecorder(1)
+        if max_steps is None:
+            max_steps = int(episodes) * (episode_limit(venv) or EPISODE_STEPS_WITHOUT_LIMIT) + 1
         runner.run(PolicyActor(policy, deterministic=deterministic), recorder, episodes_per_env=episodes, max_steps=max_steps)
         policy.train(was_training)
     finally:

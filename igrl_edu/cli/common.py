@@ -156,6 +156,9 @@ def check_env_id(env_id: str) -> None:
 def parse_env_kwargs(text: str) -> dict:
     try:
         kwargs = json.loads(text)
+    except RecursionError:  # nested deeper than Python's parser goes
+        raise UsageError(f"--env-kwargs is nested too deeply to read ({len(text)} characters); expected a JSON object "
+                         "of keyword arguments such as '{\"image_shape\": [3, 11, 25]}'") from None
     except json.JSONDecodeError as err:
         raise UsageError(f"--env-kwargs must be a JSON object such as '{{\"image_shape\": [3, 11, 25]}}'; got {text!r}") from err
     if not isinstance(kwargs, dict):

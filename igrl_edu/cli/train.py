@@ -7,7 +7,8 @@ one), then run RL from or towards the clone. Everything the command line says is
 OUT is made. Ctrl-C (or SIGTERM) stops the whole run in whichever stage it is: what finished is
 saved, ``history.json`` says ``interrupted: true`` and the stage, and one line says what was
 saved or lost. ``--resume OUT`` goes on: the RL stage from its last finished epoch (trainer.pt),
-an interrupted clone from the start (cloning is deterministic and takes seconds).
+an interrupted clone from the start (cloning is deterministic: the same seed gives the same clone;
+it takes seconds on state vectors, minutes on camera frames, whose clone defaults to 10 epochs).
 """
 from __future__ import annotations
 
@@ -326,6 +327,11 @@ def _resume_point(args, config, env_kwargs: dict) -> dict:
             snapshot = read_snapshot(trainer_path)
         except RecordError as err:
             raise UsageError(f"--resume: {err}") from err
+        done = len(history.get("epochs", []))
+        if not isinstance(snapshot, dict) or snapshot.get("epoch") != done:
+            raise UsageError(f"--resume: {trainer_path!r} is a snapshot after epoch {(snapshot or {}).get('epoch')!r}, but "
+                             f"the run's history.json has {done} epochs; it is not this run's trainer.pt (copied from "
+                             "another run?), and the run cannot go on from it")
     il_policy = None
     if clone.get("dir") == CLONE_DIR and not clone.get("interrupted", True):  # a finished clone: train from it again
         il_policy, _, _ = _read_run_policy(os.path.join(run_dir, CLONE_DIR), "--resume",

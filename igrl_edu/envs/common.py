@@ -47,8 +47,15 @@ def check_and_clip_action(action) -> tuple:
     )
 
 
+#: The largest image side (pixels) and channel count an env or a policy accepts: the paper's frames
+#: are 88 x 200, and a crafted shape must not choose a multi-gigabyte allocation.
+MAX_IMAGE_SIDE = 1024
+MAX_IMAGE_CHANNELS = 16
+
+
 def check_image_shape(image_shape, channels: int | None = None) -> tuple:
-    """Validate an image shape (channels, height, width): three positive integers.
+    """Validate an image shape (channels, height, width): three positive integers, each side at
+    most ``MAX_IMAGE_SIDE`` pixels and at most ``MAX_IMAGE_CHANNELS`` channels.
 
     Python and numpy integers are accepted (so are JSON lists like ``[3, 11, 25]``); floats,
     bools and strings are refused rather than rounded.
@@ -70,6 +77,9 @@ def check_image_shape(image_shape, channels: int | None = None) -> tuple:
             for d in dims):
         raise ValueError(f"{expected}; got {image_shape!r}")
     dims = tuple(int(d) for d in dims)
+    if dims[0] > MAX_IMAGE_CHANNELS or max(dims[1:]) > MAX_IMAGE_SIDE:
+        raise ValueError(f"image_shape must be at most {MAX_IMAGE_CHANNELS} channels and {MAX_IMAGE_SIDE} x "
+                         f"{MAX_IMAGE_SIDE} pixels (the paper's frames are 3 x 88 x 200); got {image_shape!r}")
     if channels is not None and dims[0] != channels:
         raise ValueError(f"{expected} with {channels} colour channels; got {image_shape!r}")
     return dims

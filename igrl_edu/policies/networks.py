@@ -28,6 +28,8 @@ from typing import Sequence
 import torch
 from torch import nn
 
+from igrl_edu.envs.common import check_image_shape
+
 #: Codevilla et al. 2018, image module: (out_channels, kernel, stride) per conv layer.
 CIL_CONV_LAYERS = (
     (32, 5, 2),
@@ -137,18 +139,32 @@ class SmallCNNBody(nn.Module):
         return self.fc(x.flatten(1))  # (B, fc_units)
 
 
+#: The widest MLP layer, and the most weights an MLP body may have (4 bytes each: 400 MB): a
+#: crafted policy.pt or config must not choose the size of an allocation. The paper's MLP has 64.
+MAX_WIDTH = 4096
+MAX_MLP_WEIGHTS = 100_000_000
+
+
 def build_body(arch: str, obs_shape: Sequence[int], hidden: Sequence[int] = (64, 64, 64), activation: str = "tanh") -> nn.Module:
     """Make the body named ``arch`` ("mlp", "cil" or "small_cnn") for observations of ``obs_shape``."""
     obs_shape = tuple(int(d) for d in obs_shape)
     if arch == "mlp":
         if not all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden):
             raise ValueError(f"hidden must hold positive integers (layer widths), or be () for a linear map; got {tuple(hidden)!r}")
+        if any(h > MAX_WIDTH for h in hidden):
+            raise ValueError(f"hidden widths must be at most {MAX_WIDTH}; got {tuple(hidden)!r}")
         obs_dim = 1
         for d in obs_shape:
             obs_dim *= d
+        widths = (obs_dim, *hidden)
+        weights = sum(a * b for a, b in zip(widths, widths[1:]))
+        if weights > MAX_MLP_WEIGHTS:
+            raise ValueError(f"an MLP of hidden widths {tuple(hidden)} on observations of shape {obs_shape} would have "
+                             f"{weights:,} weights, more than {MAX_MLP_WEIGHTS:,}; choose smaller observations or widths")
         return MLPBody(obs_dim, hidden, activation)
     if arch in ("cil", "small_cnn"):
         if len(obs_shape) != 3:
             raise ValueError(f"arch {arch!r} needs image observations (C, H, W); got shape {obs_shape}")
+        check_image_shape(obs_shape)
         return CILBody(obs_shape) if arch == "cil" else SmallCNNBody(obs_shape)
     raise ValueError(f"arch must be one of 'mlp', 'cil', 'small_cnn'; got {arch!r}")
