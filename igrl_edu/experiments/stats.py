@@ -139,10 +139,11 @@ def intervals_separate(a: tuple, b: tuple) -> bool:
     return ma + ha < mb - hb or mb + hb < ma - ha
 
 
-def format_ci(mean: float, half: float, digits: int = 3) -> str:
-    if not np.isfinite(mean):
+def format_ci(mean: Optional[float], half: Optional[float], digits: int = 3) -> str:
+    """"mean ± half"; "n/a" for no mean, and the mean alone for no half-width (None as NaN: JSON's null)."""
+    if mean is None or not np.isfinite(mean):
         return "n/a"
-    if not np.isfinite(half):
+    if half is None or not np.isfinite(half):
         return f"{mean:.{digits}f}"
     return f"{mean:.{digits}f} ± {half:.{digits}f}"
 

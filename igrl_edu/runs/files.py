@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import tempfile
@@ -56,9 +57,21 @@ def write_text(path: str, text: str) -> None:
     atomic(path, lambda f: f.write(text.encode("utf-8")))
 
 
+def json_safe(obj):
+    """``obj`` with every NaN and infinity as None: JSON has no such numbers (``JSON.parse``, jq and
+    most readers outside Python refuse Python's bare ``NaN``), and null is what they write for them."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
 def write_json(path: str, obj) -> None:
-    """Write ``obj`` as JSON to ``path`` atomically."""
-    write_text(path, json.dumps(obj, indent=1))
+    """Write ``obj`` as strict JSON to ``path`` atomically (NaN and infinities as null: ``json_safe``)."""
+    write_text(path, json.dumps(json_safe(obj), indent=1, allow_nan=False))
 
 
 def read_json(path: str, what: str) -> dict:

@@ -33,7 +33,8 @@ CLONE_DIR = "clone"
 def write_run(out_dir: str, result: Any, overwrite: bool = False, record: Optional[dict] = None) -> None:
     """Write a trainer's result (``TrainResult``) into ``out_dir``, a new or empty directory unless ``overwrite``.
 
-    ``record``: what the caller wants kept in config.json beside the config.
+    ``record``: what the caller wants kept in config.json beside the config (and beside
+    ``torch_threads``, this process's torch thread count, unless ``record`` names the run's own).
     """
     import torch
 
@@ -51,7 +52,9 @@ def write_run(out_dir: str, result: Any, overwrite: bool = False, record: Option
         atomic(os.path.join(out_dir, TRAINER_FILE), lambda f: torch.save(result.checkpoint, f))
     write_json(os.path.join(out_dir, HISTORY_FILE),
                {"interrupted": result.interrupted, "stage": result.stage, "epochs": result.history})
-    write_json(os.path.join(out_dir, CONFIG_FILE), {**config_to_dict(result.config), **(record or {})})
+    # the thread count the run was made with: the same seed gives the same curve only with the same count
+    write_json(os.path.join(out_dir, CONFIG_FILE), {**config_to_dict(result.config),
+                                                    "torch_threads": torch.get_num_threads(), **(record or {})})
 
 
 def write_stopped(out_dir: str, config: Any, record: dict, stage: str) -> None:
