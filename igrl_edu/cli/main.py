@@ -85,15 +85,16 @@ def _parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
         "reproduce", help="reproduce the paper's Figures 2 and 3 and its Sec. 5.1 table, and its Sec. 4 plan from pixels",
         epilog="Each finished task is saved in OUT/tasks at once. After an interruption (exit 130, 143 or 129) the same "
                "command goes on: a folder that holds a run of the same settings is resumed by default, and only the "
-               "missing tasks run. A folder that holds another reproduction is refused unless --force; one that holds "
-               "anything else is always refused.")
+               "missing tasks run; a task file that was edited or damaged (it no longer matches the SHA-256 saved with it) "
+               "is named and its task runs again. A folder that holds another reproduction is refused unless --force; "
+               "one that holds anything else is always refused. One reproduction at a time writes to a folder.")
     rep.add_argument("experiment", nargs="*", default="all", choices=("fake-carla", "real-carla", "pixels", "all"),
                      help="one or more experiments (default all): fake-carla and real-carla are the paper's Sec. 5; "
                           "pixels is its Sec. 4 plan on camera frames (BC, DAgger, PPO, RRI, IBRL)")
     rep.add_argument("--preset", default="quick", choices=("quick", "paper", "lesson", "tiny"),
                      help="quick: the paper's experiment scaled for a CPU (default); paper: the paper's settings (GPU); "
                           "lesson: quick with fewer epochs; tiny: a smoke test")
-    rep.add_argument("--seeds", type=int, default=5, help="independent seeds per method, 0 .. N-1 (default 5)")
+    rep.add_argument("--seeds", type=int, default=5, help="independent seeds per method, 0 .. N-1, N at most 1000 (default 5)")
     rep.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="where the networks run (default cpu)")
     rep.add_argument("--workers", type=int, help="tasks at once (default: local, one worker process per CPU core; "
                                                  "ray, as many as the cluster's resources allow)")

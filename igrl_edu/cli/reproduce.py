@@ -12,8 +12,10 @@ def cmd_reproduce(args) -> int:
     from igrl_edu.reproduce.registry import EXPERIMENTS
     from igrl_edu.reproduce.store import ResultsExist
 
-    if args.seeds < 1:
-        raise UsageError(f"--seeds must be >= 1; got {args.seeds}")
+    from igrl_edu.reproduce.driver import MAX_SEEDS
+
+    if not 1 <= args.seeds <= MAX_SEEDS:
+        raise UsageError(f"--seeds must be an integer in [1, {MAX_SEEDS}]; got {args.seeds}")
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1; got {args.workers}")
     if args.threads is not None and args.threads < 1:

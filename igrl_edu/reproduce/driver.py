@@ -32,12 +32,18 @@ from igrl_edu.reproduce.store import TASKS_DIR, ResultStore, settings_of
 from igrl_edu.runs.files import signals_ignored
 from igrl_edu.runs.records import run_record
 
+#: Seeds per method at most: far past what an interval needs (t_{0.975} at df 999 is 1.962, the
+#: normal's 1.960), and a bound on the tasks planned, which are listed before any runs.
+MAX_SEEDS = 1000
+
+
 class Interrupted(Exception):
     """The reproduction was stopped (Ctrl-C or SIGTERM); ``saved`` of ``total`` tasks are on disk."""
 
     def __init__(self, saved: int, total: int, out_dir: str):
         self.saved, self.total, self.out_dir = saved, total, out_dir
         super().__init__(f"interrupted: {saved} of {total} tasks are saved in {os.path.join(out_dir, TASKS_DIR)}")
+
 
 
 # ---------------------------------------------------------------------------------------------
@@ -138,8 +144,8 @@ def reproduce(
     for e in experiments:
         if preset not in EXPERIMENTS[e].PRESETS:
             raise ValueError(f"preset must be one of {sorted(EXPERIMENTS[e].PRESETS)}; got {preset!r}")
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
-        raise ValueError(f"seeds must be an integer >= 1; got {seeds!r}")
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_SEEDS:
+        raise ValueError(f"seeds must be an integer in [1, {MAX_SEEDS}]; got {seeds!r}")
     if isinstance(executor, str):
         check_available(executor)
     runs_here = executor == "local" or isinstance(executor, (SerialExecutor, ProcessExecutor))
@@ -152,71 +158,74 @@ def reproduce(
         require_tensorboard()
     tasks = tasks_for(experiments, seeds, preset, device)
     store = ResultStore(out_dir)
-    resumed = store.prepare(settings_of(experiments, preset, seeds, device), tasks, resume, force)
-    todo = [t for t in tasks if store.load(t) is None]
-    if tensorboard is not None:  # the tasks saved by an earlier session, where this folder has no events of them
-        for t in tasks:
-            if t not in todo and not has_events(events.task_events_dir(tensorboard, t)):
-                events.write_events(tensorboard, t, store.load(t), log)
-    saved = len(tasks) - len(todo)
-    what = f"{len(tasks)} tasks ({', '.join(experiments)}; preset {preset}; {seeds} seeds)"
-    if resumed and not todo:
-        log(f"{out_dir} holds all {what}; writing the report")
-    if threads is None:
-        threads = max(1, (os.cpu_count() or 1) // 2) if device == "cuda" else 1
-    session = {**run_record(device if runs_here else "cpu", argv, threads), "tasks_run": 0, "interrupted": False}
-    before = sorted({s.get("torch_threads") for s in store.sessions() if s.get("tasks_run")} - {None, threads})
-    if resumed and todo and before:
-        log(f"note: the saved tasks ran with {' or '.join(map(str, before))} torch thread(s) and these run with "
-            f"{threads}; their numbers differ in the last digits from a run with one count (--threads {before[0]} to match)")
-    if not runs_here:  # run_record names this machine's GPU; a cluster's are its nodes' ("gpus", below)
-        session["device"] = device
-    start = time.perf_counter()
-    failures, recorded = [], not todo  # recorded: this session is in run.json
-    try:
-        if todo:
-            try:
-                ex = executor if isinstance(executor, Executor) else make_executor(
-                    executor, workers, threads, in_process, device, len(todo), **(executor_options or {}))
-            except ExecutorUnavailable:  # a new run leaves no folder behind that would pin its settings
-                if not resumed:
-                    store.discard()
-                raise
-            with ex:
-                session.update(ex.where())
-                on = _describe(session)
-                if resumed:
-                    log(f"resuming {out_dir}: {saved} of {what} already saved; running the other {len(todo)} on {on}")
-                else:
-                    log(f"running {what} on {on}; each result is saved (in tasks/) as it finishes")
-                for t in todo:
-                    ex.submit(run_task, t)
-                for done in ex.results():
-                    if done.error is not None:
-                        failures.append(done)
-                        log(f"  {done.task.key} failed")
-                        continue
-                    store.save(done.task, done.result)
-                    saved += 1
-                    session["tasks_run"] += 1
-                    log(f"  [{saved}/{len(tasks)}] {done.task.experiment} {done.task.method} seed {done.task.seed} "
-                        f"done ({done.result['wall_time']:.0f} s)")
-                    if tensorboard is not None:
-                        events.write_events(tensorboard, done.task, done.result, log)
+    with store.locked():  # one reproduction at a time in out_dir
+        resumed = store.prepare(settings_of(experiments, preset, seeds, device), tasks, resume, force)
+        todo = [t for t in tasks if store.load(t) is None]
+        for path, why in sorted(store.damaged.items()):
+            log(f"{path}: {why}; running that task again")
+        if tensorboard is not None:  # the tasks saved by an earlier session, where this folder has no events of them
+            for t in tasks:
+                if t not in todo and not has_events(events.task_events_dir(tensorboard, t)):
+                    events.write_events(tensorboard, t, store.load(t), log)
+        saved = len(tasks) - len(todo)
+        what = f"{len(tasks)} tasks ({', '.join(experiments)}; preset {preset}; {seeds} seeds)"
+        if resumed and not todo:
+            log(f"{out_dir} holds all {what}; writing the report")
+        if threads is None:
+            threads = max(1, (os.cpu_count() or 1) // 2) if device == "cuda" else 1
+        session = {**run_record(device if runs_here else "cpu", argv, threads), "tasks_run": 0, "interrupted": False}
+        before = sorted({s.get("torch_threads") for s in store.sessions() if s.get("tasks_run")} - {None, threads})
+        if resumed and todo and before:
+            log(f"note: the saved tasks ran with {' or '.join(map(str, before))} torch thread(s) and these run with "
+                f"{threads}; their numbers differ in the last digits from a run with one count (--threads {before[0]} to match)")
+        if not runs_here:  # run_record names this machine's GPU; a cluster's are its nodes' ("gpus", below)
+            session["device"] = device
+        start = time.perf_counter()
+        failures, recorded = [], not todo  # recorded: this session is in run.json
+        try:
+            if todo:
+                try:
+                    ex = executor if isinstance(executor, Executor) else make_executor(
+                        executor, workers, threads, in_process, device, len(todo), **(executor_options or {}))
+                except ExecutorUnavailable:  # a new run leaves no folder behind that would pin its settings
+                    if not resumed:
+                        store.discard()
+                    raise
+                with ex:
+                    session.update(ex.where())
+                    on = _describe(session)
+                    if resumed:
+                        log(f"resuming {out_dir}: {saved} of {what} already saved; running the other {len(todo)} on {on}")
+                    else:
+                        log(f"running {what} on {on}; each result is saved (in tasks/) as it finishes")
+                    for t in todo:
+                        ex.submit(run_task, t)
+                    for done in ex.results():
+                        if done.error is not None:
+                            failures.append(done)
+                            log(f"  {done.task.key} failed")
+                            continue
+                        store.save(done.task, done.result)
+                        saved += 1
+                        session["tasks_run"] += 1
+                        log(f"  [{saved}/{len(tasks)}] {done.task.experiment} {done.task.method} seed {done.task.seed} "
+                            f"done ({done.result['wall_time']:.0f} s)")
+                        if tensorboard is not None:
+                            events.write_events(tensorboard, done.task, done.result, log)
+                with signals_ignored():
+                    store.add_session({**session, "seconds": time.perf_counter() - start})
+                    recorded = True
+            if failures:
+                keys = ", ".join(f.task.key for f in failures)
+                raise RuntimeError(f"{len(failures)} of {len(tasks)} tasks failed ({keys}); the {saved} others are saved in "
+                                   f"{store.tasks_dir}, and the same command runs only the missing ones. "
+                                   f"The first failure:\n{failures[0].error}")
+            return write_report(store, experiments, tasks, preset, seeds, device, log)
+        except KeyboardInterrupt:  # while tasks ran, or while the report was written: every saved task stays
             with signals_ignored():
-                store.add_session({**session, "seconds": time.perf_counter() - start})
-                recorded = True
-        if failures:
-            keys = ", ".join(f.task.key for f in failures)
-            raise RuntimeError(f"{len(failures)} of {len(tasks)} tasks failed ({keys}); the {saved} others are saved in "
-                               f"{store.tasks_dir}, and the same command runs only the missing ones. "
-                               f"The first failure:\n{failures[0].error}")
-        return write_report(store, experiments, tasks, preset, seeds, device, log)
-    except KeyboardInterrupt:  # while tasks ran, or while the report was written: every saved task stays
-        with signals_ignored():
-            if not recorded:
-                store.add_session({**session, "interrupted": True, "seconds": time.perf_counter() - start})
-        raise Interrupted(saved, len(tasks), out_dir) from None
+                if not recorded:
+                    store.add_session({**session, "interrupted": True, "seconds": time.perf_counter() - start})
+            raise Interrupted(saved, len(tasks), out_dir) from None
 
 
 def _describe(session: dict) -> str:

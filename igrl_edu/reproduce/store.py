@@ -8,18 +8,25 @@
     <experiment>/summary.json   and the experiment's figures (its ``FIGURES``)
     report.md                   written once every task is saved
 
-A DIR that holds a reproduction with other settings, or files that are not a reproduction, is
-refused (``ResultsExist``) unless forced, which replaces the old results (and nothing else).
+A DIR that holds a reproduction with other settings is refused (``ResultsExist``) unless forced,
+which removes the files that reproduction's run.json accounts for (its task files, its
+experiments' summaries and figures, the report) and nothing else; a DIR that holds files but no
+run.json is always refused. One reproduction at a time writes to DIR (``locked``: an advisory
+lock on DIR itself). Each task file carries the SHA-256 of its result: a record that was edited,
+emptied or damaged is not used, and its task runs again (``damaged`` says which and why).
 """
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import hashlib
+import json
 import os
 from dataclasses import asdict
 from typing import Optional, Sequence
 
 from igrl_edu.reproduce.registry import EXPERIMENTS
-from igrl_edu.runs.files import RecordError, read_json, write_json
+from igrl_edu.runs.files import RecordError, json_safe, read_json, write_json
 
 RUN_FILE = "run.json"
 TASKS_DIR = "tasks"
@@ -60,6 +67,21 @@ def _differences(theirs: dict, ours: dict) -> str:
     return "; ".join(parts)
 
 
+def result_digest(result: dict) -> str:
+    """The SHA-256 of a task's result, as its canonical JSON (sorted keys, NaN as null) spells it."""
+    return hashlib.sha256(json.dumps(json_safe(result), sort_keys=True).encode("utf-8")).hexdigest()
+
+
+def _nan_for_null(obj):
+    """A result read back: in a list of numbers (a curve), null stands for the NaN written there."""
+    if isinstance(obj, dict):
+        return {k: _nan_for_null(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        numbers = any(isinstance(v, (int, float)) and not isinstance(v, bool) for v in obj)
+        return [float("nan") if v is None and numbers else _nan_for_null(v) for v in obj]
+    return obj
+
+
 class ResultStore:
     """The results folder: run.json, one file per finished task, the summaries and the report.
 
@@ -70,6 +92,32 @@ class ResultStore:
         self.out_dir = out_dir
         self.tasks_dir = os.path.join(out_dir, TASKS_DIR)
         self.run_path = os.path.join(out_dir, RUN_FILE)
+        self.created = False  # prepare() made DIR (discard() removes it again)
+        self.damaged: dict = {}  # task file -> why its record is not used (load() fills it)
+        self._lock_fd: Optional[int] = None
+
+    @contextlib.contextmanager
+    def locked(self):
+        """Hold DIR (made here if it does not exist) for this reproduction alone; a ``ResultsExist``
+        at once where another holds it. The lock goes with the process, however it ends."""
+        out = self.out_dir
+        if os.path.exists(out) and not os.path.isdir(out):
+            raise ResultsExist(f"--out {out!r} is a file; expected a directory for the results")
+        self.created = not os.path.exists(out)
+        os.makedirs(out, exist_ok=True)
+        fd = os.open(out, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise ResultsExist(f"--out {out!r} is in use by another igrl reproduce that is writing there now; "
+                               "wait for it to end, or choose another --out") from None
+        self._lock_fd = fd
+        try:
+            yield self
+        finally:
+            self._lock_fd = None
+            os.close(fd)  # releases the lock
 
     def task_path(self, task) -> str:
         return os.path.join(self.tasks_dir, f"{task.key}.json")
@@ -78,7 +126,8 @@ class ResultStore:
         """Make DIR ready for these settings; True when it already held a run of them (resumed).
 
         A run of the same settings is always resumed; ``resume`` demands one; ``force`` replaces
-        whatever results DIR holds.
+        another reproduction (the files its run.json accounts for). DIR with files but no
+        run.json is refused, ``force`` or not.
         """
         out = self.out_dir
         if os.path.exists(out) and not os.path.isdir(out):
@@ -86,19 +135,20 @@ class ResultStore:
         occupied = os.path.isdir(out) and bool(os.listdir(out))
         run = self._read_run() if occupied else None
         compatible = run is not None and run.get("settings") == settings
-        if force:
-            self.clear()
-        elif occupied and run is None:
-            raise ResultsExist(f"--out {out!r} is not empty and holds no reproduction that can be resumed"
-                               f"{self._describe_foreign()}; choose another --out, or pass --force to replace its results")
+        if occupied and run is None:  # --force or not: what it holds is no reproduction's to remove
+            raise ResultsExist(f"--out {out!r} is not empty and holds no reproduction (no readable {RUN_FILE})"
+                               f"{self._describe_foreign()}; choose another --out (nothing there is removed, "
+                               "not even with --force)")
+        if force and run is not None:
+            self.clear(run)
         elif occupied and not compatible:
             raise ResultsExist(f"--out {out!r} holds a reproduction with other settings "
                                f"({_differences(run.get('settings') or {}, settings)}); choose another --out, "
-                               "or pass --force to replace it")
+                               "or pass --force to replace it (only the files its run.json lists are removed)")
         if resume and not (compatible and not force):
             raise ResultsExist(f"--resume: --out {out!r} holds no reproduction of these settings to resume")
         resumed = compatible and not force
-        self.created = not os.path.exists(out)  # discard() removes a folder this run made
+        self.created = self.created or not os.path.exists(out)
         os.makedirs(self.tasks_dir, exist_ok=True)
         if not resumed:
             write_json(self.run_path, {"settings": settings, "tasks": [t.key for t in tasks], "sessions": []})
@@ -119,17 +169,22 @@ class ResultStore:
                 continue
         return ""
 
-    def clear(self) -> None:
-        """Remove the files a reproduction writes (and nothing else)."""
-        names = [RUN_FILE, REPORT_FILE] + [os.path.join(e, f) for e in EXPERIMENTS for f in experiment_files(e)]
+    def clear(self, run: Optional[dict] = None) -> None:
+        """Remove the files that the reproduction of ``run`` (its run.json; default DIR's own) wrote
+        and accounts for: its report, its experiments' summaries and figures, its listed task
+        files, run.json itself. Nothing else in DIR is touched."""
+        run = self._read_run() if run is None else run
+        if run is None:
+            return
+        named = (run.get("settings") or {}).get("experiments") or []
+        experiments = [e for e in named if isinstance(e, str) and e in EXPERIMENTS]
+        keys = [k for k in run.get("tasks") or [] if isinstance(k, str) and os.path.basename(k) == k]
+        names = [REPORT_FILE] + [os.path.join(e, f) for e in experiments for f in experiment_files(e)]
+        names += [os.path.join(TASKS_DIR, f"{k}.json") for k in keys] + [RUN_FILE]
         for name in names:
             path = os.path.join(self.out_dir, name)
-            if os.path.isfile(path):
+            if os.path.isfile(path) and not os.path.islink(path):
                 os.remove(path)
-        if os.path.isdir(self.tasks_dir):
-            for name in os.listdir(self.tasks_dir):
-                if name.endswith(".json"):
-                    os.remove(os.path.join(self.tasks_dir, name))
 
     def discard(self) -> None:
         """Undo ``prepare`` of a new run that ran nothing: run.json and the empty tasks/ go, and DIR
@@ -137,20 +192,35 @@ class ResultStore:
         self.clear()
         with contextlib.suppress(OSError):
             os.rmdir(self.tasks_dir)
-        if getattr(self, "created", False):
+        if self.created:
             with contextlib.suppress(OSError):
                 os.rmdir(self.out_dir)
 
     def save(self, task, result: dict) -> None:
-        write_json(self.task_path(task), {"task": asdict(task), "result": result})
+        write_json(self.task_path(task), {"task": asdict(task), "result": result, "sha256": result_digest(result)})
+        self.damaged.pop(self.task_path(task), None)
 
     def load(self, task) -> Optional[dict]:
-        """The saved result of ``task``, or None if there is none (or it is not this task's)."""
-        try:
-            saved = read_json(self.task_path(task), "a task result")
-        except RecordError:
+        """The saved result of ``task``, or None where there is none; a file that is there but cannot
+        be used (not JSON, another task's, a result that does not match its SHA-256) gives None
+        too, and ``damaged[path]`` says why."""
+        path = self.task_path(task)
+        if not os.path.exists(path):
             return None
-        return saved.get("result") if saved.get("task") == asdict(task) else None
+        why = None
+        try:
+            saved = read_json(path, "a task result of igrl reproduce")
+        except RecordError as err:
+            saved, why = {}, str(err).split("; expected")[0].replace(repr(path), "it")
+        result = saved.get("result")
+        if why is None and saved.get("task") != asdict(task):
+            why = "it holds no record of this task" if "task" not in saved else "it holds another task's record"
+        elif why is None and (not isinstance(result, dict) or saved.get("sha256") != result_digest(result)):
+            why = "its result does not match the SHA-256 saved with it (edited or damaged)"
+        if why is not None:
+            self.damaged[path] = why
+            return None
+        return _nan_for_null(result)
 
     def add_session(self, session: dict) -> None:
         run = self._read_run() or {}

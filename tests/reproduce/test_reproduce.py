@@ -128,24 +128,43 @@ def _earlier_results(folder) -> None:
     (folder / "notes.txt").write_text("mine")
 
 
-def test_a_folder_that_is_not_a_reproduction_is_refused_unless_forced(tmp_path):
+def test_a_folder_that_is_not_a_reproduction_is_refused_even_when_forced(tmp_path):
     _earlier_results(tmp_path / "results")
-    with pytest.raises(store.ResultsExist, match=r"holds no reproduction that can be resumed \(it holds an earlier "
-                                                     r"report: preset quick, 5 seeds\); .* --force"):
-        driver.reproduce(("fake-carla",), preset="tiny", seeds=1, out_dir=str(tmp_path / "results"), workers=1)
-    driver.reproduce(("fake-carla",), preset="tiny", seeds=1, out_dir=str(tmp_path / "results"), workers=1,
-                        force=True, log=lambda s: None)
-    assert "preset `tiny`" in (tmp_path / "results" / "report.md").read_text()
-    assert (tmp_path / "results" / "notes.txt").read_text() == "mine"  # --force replaces results, nothing else
+    before = {p: p.read_text() for p in (tmp_path / "results").rglob("*") if p.is_file()}
+    for force in (False, True):
+        with pytest.raises(store.ResultsExist, match=r"holds no reproduction \(no readable run.json\) \(it holds an "
+                                                         r"earlier report: preset quick, 5 seeds\); .*not even with --force"):
+            driver.reproduce(("fake-carla",), preset="tiny", seeds=1, out_dir=str(tmp_path / "results"), workers=1,
+                             force=force)
+    assert {p: p.read_text() for p in (tmp_path / "results").rglob("*") if p.is_file()} == before
+
+
+def test_force_removes_only_the_files_the_run_json_lists(tmp_path):
+    out = tmp_path / "results"
+    (out / "tasks").mkdir(parents=True)
+    (out / "fake-carla").mkdir()
+    listed = [out / "report.md", out / "fake-carla" / "summary.json", out / "tasks" / "fake-carla-ppo-seed0.json"]
+    kept = [out / "notes.txt", out / "tasks" / "mine.json", out / "real-carla" / "summary.json"]
+    (out / "real-carla").mkdir()
+    for path in listed + kept:
+        path.write_text("{}")
+    settings = {"experiments": ["fake-carla"], "preset": "quick", "seeds": 1}
+    (out / "run.json").write_text(json.dumps({"settings": settings, "tasks": ["fake-carla-ppo-seed0"], "sessions": []}))
+    results = store.ResultStore(str(out))
+    with results.locked():
+        assert results.prepare({"experiments": ["fake-carla"], "preset": "tiny", "seeds": 1}, [], False, True) is False
+    assert not any(p.exists() for p in listed) and all(p.read_text() == "{}" for p in kept)
 
 
 def test_the_cli_refuses_to_overwrite_in_one_line(tmp_path):
     from tests.cli_helpers import assert_one_line_error, igrl
 
     _earlier_results(tmp_path / "results")
-    proc = igrl("reproduce", "--preset", "tiny", "--seeds", "1", "--out", tmp_path / "results")
-    assert_one_line_error(proc, "holds no reproduction that can be resumed", "preset quick, 5 seeds", "--force")
+    for force in ([], ["--force"]):  # --force on a folder that holds no reproduction: refused, nothing removed
+        proc = igrl("reproduce", "--preset", "tiny", "--seeds", "1", "--out", tmp_path / "results", *force)
+        assert_one_line_error(proc, "holds no reproduction", "preset quick, 5 seeds", "nothing there is removed")
     assert (tmp_path / "results" / "report.md").read_text().startswith("# Reproduction report\n\nTotal wall time 560 s")
+    assert (tmp_path / "results" / "fake-carla" / "summary.json").exists()
     assert "--force" in igrl("reproduce", "--help").stdout
 
 
