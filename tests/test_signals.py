@@ -181,3 +181,15 @@ def test_a_resumed_run_matches_an_uninterrupted_one_through_the_cli(tmp_path):
     assert main(["train", *argv, "--quiet", "--out", str(tmp_path / "whole")]) == 0
     rows = lambda d: [{k: v for k, v in row.items() if k != "wall_time"} for row in read(d / "history.json")["epochs"]]  # noqa: E731
     assert rows(out) == rows(tmp_path / "whole")
+
+
+def test_sighup_from_a_closed_terminal_saves_ppo_and_resume_finishes_it(tmp_path):
+    argv = ["ppo", *RL]
+    out, done = interrupt_rl(tmp_path, argv, "PPO", signal.SIGHUP, group=True, status=129)  # the terminal's whole group
+    resume_rl(out, argv, done)
+
+
+def test_sighup_to_a_reproduction_records_its_session(tmp_path):
+    out, saved = interrupt_reproduction(tmp_path, [*REPRODUCE, "--workers", "1"], signal.SIGHUP, group=True, status=129)
+    sessions = read(out / "run.json")["sessions"]
+    assert [s["interrupted"] for s in sessions] == [True] and sessions[0]["tasks_run"] == saved

@@ -59,3 +59,20 @@ def test_pixel_ppo_on_the_native_vector_env_equals_ppo_on_single_envs_with_their
     assert isinstance(native, VectorCameraFrames) and isinstance(native.unwrapped, CarWorldVectorEnv)
     same_run(ppo.train(native, config, quiet=True),
              ppo.train(single_envs(n, preset.wrapper, **preset.env_kwargs), config, quiet=True))
+
+
+def test_every_other_id_gets_gymnasiums_own_sync_vector_env_in_same_step_mode():
+    # no copy of gymnasium's vector plumbing: its own class, its own autoreset mode
+    import gymnasium as gym
+    from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+    from igrl_edu.algorithms.env_adapters import make_vector_env
+    from igrl_edu.envs import FAKE_CARLA_ID
+
+    for env_id, kwargs in (("Pendulum-v1", None), (FAKE_CARLA_ID, {"image_shape": [3, 11, 25]})):
+        venv = make_vector_env(env_id, 2, kwargs)
+        try:
+            assert type(venv) is SyncVectorEnv and venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+            assert all(isinstance(e, gym.Env) for e in venv.envs)
+        finally:
+            venv.close()
