@@ -52,3 +52,19 @@ def test_an_address_that_is_not_one_is_one_line(tmp_path, address, needle):
 
 def test_connect_timeout_is_for_an_address():
     assert_one_line_error(igrl(*REPRODUCE, "--connect-timeout", 5, "--out", "x"), "--connect-timeout is for --address")
+
+
+def test_a_grpc_server_such_as_rays_gcs_passes_the_check():
+    # Ray's GCS is a gRPC server: it answers HTTP/2's client preface with a SETTINGS frame
+    from concurrent.futures import ThreadPoolExecutor
+
+    grpc = pytest.importorskip("grpc")
+    from igrl_edu.reproduce.executors.ray import check_listening
+
+    server = grpc.server(ThreadPoolExecutor(1))
+    port = server.add_insecure_port("127.0.0.1:0")
+    server.start()
+    try:
+        check_listening(f"127.0.0.1:{port}", timeout=10)  # no ExecutorUnavailable
+    finally:
+        server.stop(0)
