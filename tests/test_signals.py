@@ -37,7 +37,7 @@ def read(path):
 @pytest.fixture(scope="module")
 def il_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("il") / "clone"
-    assert main(["train", "il", "--env", FAKE, "--env-kwargs", SMALL, "--epochs", "2", "--steps-per-epoch", "300",
+    assert main(["train", "il", "--env", FAKE, "--env-kwargs", SMALL, "--epochs", "2", "--demonstrations", "300",
                  "--quiet", "--out", str(out)]) == 0
     return out
 
@@ -121,13 +121,14 @@ def test_ctrl_c_while_cloning_stops_the_whole_rri_run(tmp_path, capsys):
 
 def test_ctrl_c_while_collecting_demonstrations_says_what_was_lost(tmp_path):
     out = tmp_path / "run"
-    child = Child(tmp_path, "train", "il", "--env", "igrl_edu/CarWorld-v0", "--steps-per-epoch", "10000000", "--out", out)
+    child = Child(tmp_path, "train", "il", "--env", "igrl_edu/CarWorld-v0", "--demonstrations", "10000000", "--out", out)
     try:
         child.wait_for(lambda: "collecting 10000000 expert demonstrations" in child.stderr)
         assert child.interrupt(signal.SIGINT) == 130
     finally:
         child.kill()
     assert child.stderr.splitlines() == [
+        f"igrl train: il on igrl_edu/CarWorld-v0: 50 epochs over 10000000 expert pairs; saving in {out}",
         "igrl train: collecting 10000000 expert demonstrations on igrl_edu/CarWorld-v0",
         "igrl train: interrupted while collecting the expert demonstrations; nothing was saved (no epoch had finished)",
     ]
@@ -180,3 +181,15 @@ def test_a_resumed_run_matches_an_uninterrupted_one_through_the_cli(tmp_path):
     assert main(["train", *argv, "--quiet", "--out", str(tmp_path / "whole")]) == 0
     rows = lambda d: [{k: v for k, v in row.items() if k != "wall_time"} for row in read(d / "history.json")["epochs"]]  # noqa: E731
     assert rows(out) == rows(tmp_path / "whole")
+
+
+def test_sighup_from_a_closed_terminal_saves_ppo_and_resume_finishes_it(tmp_path):
+    argv = ["ppo", *RL]
+    out, done = interrupt_rl(tmp_path, argv, "PPO", signal.SIGHUP, group=True, status=129)  # the terminal's whole group
+    resume_rl(out, argv, done)
+
+
+def test_sighup_to_a_reproduction_records_its_session(tmp_path):
+    out, saved = interrupt_reproduction(tmp_path, [*REPRODUCE, "--workers", "1"], signal.SIGHUP, group=True, status=129)
+    sessions = read(out / "run.json")["sessions"]
+    assert [s["interrupted"] for s in sessions] == [True] and sessions[0]["tasks_run"] == saved

@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 import sys
 
-from igrl_edu.cli.common import UsageError, check_events_dir, interrupted_status
+from igrl_edu.cli.common import UsageError, check_events_dir, check_out, interrupted_status
 
 
 def cmd_reproduce(args) -> int:
@@ -12,10 +12,15 @@ def cmd_reproduce(args) -> int:
     from igrl_edu.reproduce.registry import EXPERIMENTS
     from igrl_edu.reproduce.store import ResultsExist
 
-    if args.seeds < 1:
-        raise UsageError(f"--seeds must be >= 1; got {args.seeds}")
+    from igrl_edu.reproduce.driver import MAX_SEEDS
+
+    if not 1 <= args.seeds <= MAX_SEEDS:
+        raise UsageError(f"--seeds must be an integer in [1, {MAX_SEEDS}]; got {args.seeds}")
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1; got {args.workers}")
+    if args.threads is not None and args.threads < 1:
+        raise UsageError(f"--threads must be an integer >= 1; got {args.threads}")
+    check_out(args.out)
     options = executor_options(args)
     if args.tensorboard is not None:
         check_events_dir(args.tensorboard, new=False)
@@ -24,7 +29,7 @@ def cmd_reproduce(args) -> int:
     try:
         reproduce(experiments, args.preset, args.seeds, args.device, args.out, args.workers, resume=args.resume,
                   force=args.force, executor=args.executor, executor_options=options, in_process=False,
-                  tensorboard=args.tensorboard, argv=args.argv)
+                  tensorboard=args.tensorboard, argv=args.argv, threads=args.threads)
     except ResultsExist as err:
         raise UsageError(str(err)) from err
     except Interrupted as err:
@@ -41,7 +46,8 @@ def cmd_reproduce(args) -> int:
 
 def executor_options(args) -> dict:
     """``--address`` and ``--gpus-per-task``, for the executor that takes them (ray)."""
-    given = [opt for opt, default in (("address", None), ("gpus_per_task", 1.0)) if getattr(args, opt) != default]
+    given = [opt for opt, default in (("address", None), ("gpus_per_task", 1.0), ("connect_timeout", None))
+             if getattr(args, opt) != default]
     if args.executor != "ray":
         if given:
             raise UsageError(f"--{given[0].replace('_', '-')} is for --executor ray; the local executor runs on this machine")
@@ -50,4 +56,11 @@ def executor_options(args) -> dict:
         raise UsageError(f"--gpus-per-task must be in (0, 1] (a fraction shares a GPU between tasks); got {args.gpus_per_task:g}")
     if args.device != "cuda" and "gpus_per_task" in given:
         raise UsageError("--gpus-per-task is for --device cuda; on the CPU each task asks Ray for 1 CPU")
-    return {"address": args.address, "gpus_per_task": args.gpus_per_task}
+    if args.connect_timeout is not None and args.address is None:
+        raise UsageError("--connect-timeout is for --address (the cluster to connect to); a Ray started here needs none")
+    if args.connect_timeout is not None and not args.connect_timeout > 0:
+        raise UsageError(f"--connect-timeout must be a number of seconds > 0; got {args.connect_timeout:g}")
+    options = {"address": args.address, "gpus_per_task": args.gpus_per_task}
+    if args.connect_timeout is not None:
+        options["connect_timeout"] = args.connect_timeout
+    return options
