@@ -68,11 +68,15 @@ from igrl_edu.exercises.plug import (
     train_with_student_surrogate,
     train_with_student_update,
 )
+from igrl_edu.exercises.integrity import LibraryChangedError, library_changes, take_snapshot
+
+take_snapshot()  # the library as imported: what every check compares the library in memory with
 
 __all__ = [
     "Case",
     "DEV_SEEDS",
     "LANE_TARGET",
+    "LibraryChangedError",
     "Target",
     "ExerciseError",
     "Mistake",
@@ -92,6 +96,7 @@ __all__ = [
     "guarded",
     "guarded_update",
     "indicator_beta",
+    "library_changes",
     "run_cases",
     "target_preset",
     "tiny_ibrl_config",

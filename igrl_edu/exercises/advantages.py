@@ -12,11 +12,12 @@ from igrl_edu.exercises.engine import (
     Mistake,
     bools,
     floats,
+    fresh_seed,
     over_time_first,
     random_shapes,
     run_cases,
 )
-
+from igrl_edu.exercises.returns import RETURN_FAMILY
 
 
 GAE_ARGS = ("rew", "val", "next_val", "terminated", "truncated", "gamma", "gae_lambda")
@@ -211,5 +212,8 @@ def check_gae(fn: Callable, quiet: bool = False) -> bool:
 
     Raises:
         ExerciseError: the first failing case, with a hint.
+        ReferenceUsedError: the function uses ``returns.RETURN_FAMILY`` or the checkers' code
+            (``core.td_residuals`` is allowed: it is part of the way, not the answer).
     """
-    return run_cases("check_gae", fn, core.gae_advantages, gae_cases(), GAE_MISTAKES, GAE_HINT, quiet=quiet)
+    return run_cases("check_gae", fn, core.gae_advantages, gae_cases(fresh_seed()), GAE_MISTAKES, GAE_HINT, quiet=quiet,
+                     forbidden=RETURN_FAMILY)

@@ -11,11 +11,13 @@ from igrl_edu.exercises.engine import (
     Case,
     Mistake,
     floats,
+    fresh_seed,
     random_shapes,
     run_cases,
 )
 
-
+#: The formula and the library's hook that applies it.
+BONUS_FORBIDDEN = {"ibrl.imitation_bonus": ibrl.imitation_bonus, "ibrl.ImitationBonus": ibrl.ImitationBonus}
 
 BONUS_ARGS = ("logp_il", "logp_theta", "bonus_lambda")
 
@@ -131,5 +133,6 @@ def check_imitation_bonus(fn: Callable, quiet: bool = False) -> bool:
         ExerciseError: the first failing case, with a hint.
     """
     return run_cases(
-        "check_imitation_bonus", fn, ibrl.imitation_bonus, bonus_cases(), BONUS_MISTAKES, BONUS_HINT, quiet=quiet
+        "check_imitation_bonus", fn, ibrl.imitation_bonus, bonus_cases(fresh_seed()), BONUS_MISTAKES, BONUS_HINT, quiet=quiet,
+        forbidden=BONUS_FORBIDDEN,
     )

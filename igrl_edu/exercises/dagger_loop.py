@@ -33,21 +33,25 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from igrl_edu.algorithms import imitation
 from igrl_edu.algorithms.config import NetworkConfig
 from igrl_edu.algorithms.imitation import Demonstrations, ImitationConfig
-from igrl_edu.exercises.engine import ExerciseError, format_hint, without_reference
+from igrl_edu.exercises.engine import ExerciseError, format_hint, fresh_seed, require_intact, without_reference
+from igrl_edu.exercises.reference import student_facing
 
 EXERCISE = "check_dagger_loop"
 
 
+@student_facing
 def indicator_beta(i: int) -> float:
     """Ross et al.'s parameter-free schedule: the expert drives round 0 only (beta_0 = 1, then 0)."""
     return 1.0 if i == 0 else 0.0
 
 
+@student_facing
 def geometric_beta(decay: float) -> Callable[[int], float]:
     """beta_i = decay^i: the wheel handed over gradually."""
     return lambda i: float(decay) ** i
 
 
+@student_facing
 class PointWorld(gym.Env):
     """A point on a plane that moves by its action: s_{t+1} = s_t + ``DT`` * a_t.
 
@@ -76,6 +80,7 @@ class PointWorld(gym.Env):
         return self._pos.copy(), 0.0, False, self._t >= self.max_steps, {}
 
 
+@student_facing
 def point_expert(obs, env=None) -> np.ndarray:
     """Drives to the origin; reads only the observation, so its label can be recomputed from a state."""
     return np.clip(-0.8 * np.asarray(obs, np.float32), -1.0, 1.0).astype(np.float32)
@@ -96,12 +101,13 @@ class LoopCase:
     seed: int
 
 
-def dagger_cases() -> list:
+def dagger_cases(seed: int = 0) -> list:
+    """The checker's two loops; ``seed`` (fresh on every check) seeds the demonstrations and the loop."""
     return [
         LoopCase("2 rounds of 40 steps (2 cars), beta = 1, 0, 0 (the expert only labels after round 0)",
-                 2, 40, 2, indicator_beta, "1, 0, 0", 0),
+                 2, 40, 2, indicator_beta, "1, 0, 0", seed),
         LoopCase("3 rounds of 64 steps (4 cars), beta = 0.5^i (the expert drives half of round 1)",
-                 3, 64, 4, geometric_beta(0.5), "1, 0.5, 0.25, 0.125", 1),
+                 3, 64, 4, geometric_beta(0.5), "1, 0.5, 0.25, 0.125", seed + 1),
     ]
 
 
@@ -109,6 +115,7 @@ def dagger_cases() -> list:
 CHECK_FIT = ImitationConfig(epochs=3, batch_size=16, network=NetworkConfig(arch="mlp", hidden=(8,)))
 
 
+@student_facing
 class RecordingFit:
     """``imitation.train`` that records every data set it is given and every policy it returns."""
 
@@ -154,12 +161,13 @@ def _fail(case: LoopCase, index: int, n: int, problem: str, hint: str, mistake: 
 
 
 def _forbidden() -> dict:
-    """The library's own DAgger (``igrl_edu.algorithms.dagger``, where the installed version has it) is off limits."""
+    """The library's own DAgger is off limits: every function of ``igrl_edu.algorithms.dagger`` (its
+    ``train``, its round loop, whatever they are named), where the installed version has it."""
     try:
         from igrl_edu.algorithms import dagger
     except ImportError:
         return {}
-    return {"dagger.train": dagger.train}
+    return {"dagger": dagger}
 
 
 def _check_case(fn: Callable, case: LoopCase, index: int, n: int) -> None:
@@ -257,9 +265,9 @@ def check_dagger_loop(fn: Callable, quiet: bool = False) -> bool:
     """
     if not callable(fn):
         raise TypeError(f"{EXERCISE} needs a function; got {type(fn).__name__}")
-    forbidden = _forbidden()
-    student = without_reference(EXERCISE, fn, forbidden) if forbidden else fn
-    cases = dagger_cases()
+    require_intact(EXERCISE)
+    student = without_reference(EXERCISE, fn, _forbidden())
+    cases = dagger_cases(fresh_seed() % 100_000)
     for i, case in enumerate(cases):
         _check_case(student, case, i, len(cases))
     if not quiet:

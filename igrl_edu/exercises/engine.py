@@ -17,10 +17,14 @@ When the student's function fails, it is compared with each wrong answer on all 
 wrong answer that reproduces the student's output everywhere names the slip. Otherwise the
 hint is a checklist for that exercise.
 
-The reference is off limits. Before any case runs, a function that is the reference or holds
-it by name is refused; while the student's function runs, the reference in the library's
-modules is a sentinel that raises when called; both give a one-line ``ReferenceUsedError``
-(``igrl_edu.exercises.reference``). The comparison uses a private copy of the reference.
+The reference is off limits. Before any case runs, a function that is the reference, holds it or
+holds a copy of its code is refused; while the student's function runs, every Python frame it
+starts is checked, so that the reference, the library functions that compute the same answer
+and the checkers' own code cannot run inside it; both give a one-line ``ReferenceUsedError``
+(``igrl_edu.exercises.reference``). The cases are drawn afresh on every run (``fresh_seed``): a
+table of answers prepared for one run fails the next. The expected answers are computed by the
+checker itself, after it has checked that the library in memory is the library on disk
+(``igrl_edu.exercises.integrity``).
 
 Calling convention (the same positional order as the library function, so the student's
 function can be plugged into the trainers, see ``igrl_edu.exercises.plug``):
@@ -40,7 +44,7 @@ Tensors are float32 (bool for ``done``, ``terminated``, ``truncated``), time fir
 """
 from __future__ import annotations
 
-import functools
+import secrets
 import textwrap
 from dataclasses import dataclass
 from typing import Any, Callable, Optional, Sequence
@@ -48,13 +52,20 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 import torch
 
-from igrl_edu.exercises.reference import Sentinels, find_reference, private_copy
+from igrl_edu.exercises.integrity import require_intact
+from igrl_edu.exercises.reference import Forbidden, Guard, Violation
 
 
 #: Tolerances for comparing a student's answer with the reference (float32 arithmetic).
 RTOL, ATOL = 1e-4, 1e-5
-#: Seed of the random cases: the same cases on every run, so messages are reproducible.
+#: The seed the case functions use when none is given (the tests' cases); the checkers draw a
+#: fresh one on every run (``fresh_seed``).
 CASE_SEED = 2024
+
+
+def fresh_seed() -> int:
+    """A seed for this run's random cases, new every time: answers prepared for one run fail the next."""
+    return secrets.randbits(31)
 
 
 class ExerciseError(AssertionError):
@@ -84,42 +95,50 @@ def display_name(obj) -> str:
 def reference_message(exercise: str, name: str, how: str) -> str:
     """The one-line refusal: what is not allowed, and why."""
     return (f"{exercise}: your function uses the library's {name} ({how}); that is not allowed here: the exercise "
-            f"is to write it yourself, and {name} is the very answer yours is compared with.")
+            f"is to write it yourself, and {name} computes the very answer yours is compared with.")
 
 
-def refuse_reference(exercise: str, fn: Callable, forbidden: dict) -> None:
-    """Raise ``ReferenceUsedError`` if ``fn`` is, or holds by name, one of the ``forbidden`` objects."""
-    found = find_reference(fn, forbidden)
+def violation_error(exercise: str, violation: Violation) -> "ReferenceUsedError":
+    """The ``ReferenceUsedError`` for what the run-time guard saw (one line)."""
+    kind, name, detail = violation.kind, violation.name, violation.detail
+    if kind == "reference":
+        message = reference_message(exercise, name, "it called it while being checked")
+    elif kind == "copy":
+        message = reference_message(exercise, name, f"it ran a copy of its code, {detail}")
+    elif kind == "checker":
+        message = (f"{exercise}: your function runs the checkers' own code ({detail}); that is not allowed here: the "
+                   f"checkers' helpers and wrong answers are the library's answer with one switch turned.")
+    elif kind == "switched_off":
+        message = (f"{exercise}: your function switched off the trace function the checker watches it with "
+                   f"(sys.settrace); run it without a tracer or debugger of its own.")
+    else:
+        message = f"{exercise}: your function went past its limit ({detail} x {name})."
+    return ReferenceUsedError(message, exercise, "while running", "calls_reference")
+
+
+def forbidding(forbidden) -> Forbidden:
+    """``Forbidden`` from a dict ``display name -> library object`` (or one already made)."""
+    return forbidden if isinstance(forbidden, Forbidden) else Forbidden(forbidden)
+
+
+def refuse_reference(exercise: str, fn: Callable, forbidden) -> None:
+    """Raise ``ReferenceUsedError`` if ``fn`` is, holds or copies forbidden code (found before running it)."""
+    found = forbidding(forbidden).find(fn)
     if found is not None:
         name, how = found
         raise ReferenceUsedError(reference_message(exercise, name, how), exercise, "before the cases", "calls_reference")
 
 
-def sentinels_for(exercise: str, forbidden: dict) -> Sentinels:
-    """``Sentinels`` whose stand-ins raise ``ReferenceUsedError`` with the one-line message."""
-
-    def make(name: str) -> Callable:
-        def sentinel(*args, **kwargs):
-            raise ReferenceUsedError(reference_message(exercise, name, "it called it while being checked"),
-                                     exercise, "while running", "calls_reference")
-
-        sentinel.__qualname__ = sentinel.__name__ = f"sentinel_for_{name.replace('.', '_')}"
-        return sentinel
-
-    return Sentinels(forbidden, make)
+def guard_for(exercise: str, forbidden, **kwargs) -> Guard:
+    """A ``Guard`` whose refusals are this exercise's ``ReferenceUsedError`` (keywords: ``Guard``'s)."""
+    return Guard(forbidding(forbidden), lambda violation: violation_error(exercise, violation), **kwargs)
 
 
-def without_reference(exercise: str, fn: Callable, forbidden: dict) -> Callable:
-    """``fn`` checked once by ``refuse_reference``, and run with the forbidden objects replaced by sentinels."""
+def without_reference(exercise: str, fn: Callable, forbidden) -> Callable:
+    """``fn`` refused at once if it holds forbidden code, and run under the exercise's ``Guard`` on every call."""
+    forbidden = forbidding(forbidden)
     refuse_reference(exercise, fn, forbidden)
-    sentinels = sentinels_for(exercise, forbidden)
-
-    @functools.wraps(fn)
-    def student(*args, **kwargs):
-        with sentinels:
-            return fn(*args, **kwargs)
-
-    return student
+    return guard_for(exercise, forbidden).wrap(fn)
 
 
 @dataclass(frozen=True)
@@ -264,6 +283,7 @@ def run_cases(
     extra_checks: Sequence[Callable[[Callable], Optional[tuple]]] = (),
     quiet: bool = False,
     forbidden: Optional[dict] = None,
+    guard: bool = True,
 ) -> bool:
     """Compare ``fn`` with ``reference`` on ``cases``; raise ``ExerciseError`` or return True.
 
@@ -279,17 +299,20 @@ def run_cases(
         quiet: don't print the success line.
         forbidden: display name -> library object that ``fn`` may not use (default: the
             reference itself, e.g. ``{"core.gae_advantages": core.gae_advantages}``).
+        guard: run ``fn`` under the guard (False when ``fn`` is the checker's own wrapper, which
+            guards the student's functions inside it itself).
 
-    ``fn`` that is or calls a forbidden object fails with a ``ReferenceUsedError`` (see
-    ``igrl_edu.exercises.reference``); the comparison uses a private copy of ``reference``.
+    ``fn`` that is, holds, copies or runs forbidden code fails with a ``ReferenceUsedError`` (see
+    ``igrl_edu.exercises.reference``); the expected answers are the reference's, computed here.
     ``NotImplementedError`` from ``fn`` is passed on unchanged (the homework stubs raise it);
     any other exception becomes an ``ExerciseError`` that names the case.
     """
     if not callable(fn):
         raise TypeError(f"{exercise} needs a function; got {type(fn).__name__}")
+    require_intact(exercise)
     forbidden = {display_name(reference): reference} if forbidden is None else forbidden
-    reference = private_copy(reference)
-    fn = without_reference(exercise, fn, forbidden)
+    if guard:
+        fn = without_reference(exercise, fn, forbidden)
     answers, errors = [], {}
     for i, case in enumerate(cases):
         args = [_clone(a) for a in case.args]

@@ -17,12 +17,14 @@ actually driven. The student chooses RRI's settings; the rest is fixed:
   the tuning never saw. The more settings are tried, the more likely one of them separates on
   the development seeds by chance: the confirmation run is what keeps the claim honest.
 
-``target_preset`` builds the ``LanePreset`` for given RRI settings, ``lane_comparison.compare_methods``
-runs it (``methods=("clone", "rri")``), and ``check_target`` checks the protocol (an
-``ExerciseError`` names what was changed that may not be) and says whether the target is
-reached. Not reaching it is a result, not an error: the write-up reports it either way.
-``control_preset`` runs the control a claim about the clone's weights needs: PPO from scratch
-with RRI's own settings and budget (``methods=("ppo",)``).
+``check_target(settings, seeds)`` runs the protocol itself: from the student's RRI settings it
+builds the ``LanePreset`` (``target_preset``), runs ``lane_comparison.compare_methods`` on it
+(``methods=("clone", "rri")``), measures both methods itself and says whether the target is
+reached. It takes settings, not results: a comparison computed elsewhere could carry any label
+(a 23,000-step run presented as the 8,000-step preset, the clone's distances set to 0), so none
+is accepted. Not reaching the target is a result, not an error: the write-up reports it either
+way. ``control_preset`` runs the control a claim about the clone's weights needs: PPO from
+scratch with RRI's own settings and budget (``methods=("ppo",)``).
 """
 from __future__ import annotations
 
@@ -30,9 +32,11 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Sequence
 
+from igrl_edu.algorithms.config import NetworkConfig
+from igrl_edu.algorithms.ppo import PPOConfig
 from igrl_edu.algorithms.rri import RRIConfig
-from igrl_edu.exercises.engine import ExerciseError, format_hint
-from igrl_edu.experiments import lane_comparison, lane_task
+from igrl_edu.exercises.engine import ExerciseError, format_hint, require_intact
+from igrl_edu.experiments import lane_comparison
 from igrl_edu.experiments.stats import format_ci, intervals_separate
 
 EXERCISE = "check_target"
@@ -91,62 +95,93 @@ class TargetResult:
     baseline: tuple  # the same for the baseline
     env_steps: int  # learner env steps per seed of the method
     seeds: tuple
+    comparison: lane_comparison.LaneComparison = None  # what the checker ran and measured (curves, per-seed values)
 
 
 def _refuse(what: str, hint: str) -> None:
     raise ExerciseError(f"{EXERCISE}: {what}\n" + format_hint(hint), EXERCISE, "protocol", "protocol")
 
 
-def check_target(comparison: lane_comparison.LaneComparison, target: Target = LANE_TARGET, quiet: bool = False) -> TargetResult:
-    """Check a comparison's protocol against ``target`` and say whether the target is reached.
-
-    A run on other seeds than ``target.confirm_seeds`` is a development run: it is checked and
-    reported, but it cannot reach the target.
-
-    Raises:
-        ExerciseError: the comparison breaks the protocol (another clone, another evaluation, a
-            budget above the target's, a method missing).
-    """
-    if not isinstance(comparison, lane_comparison.LaneComparison):
-        raise TypeError(f"{EXERCISE} needs the result of lane_comparison.compare_methods; got {type(comparison).__name__}")
-    preset = comparison.preset
-    for method in (target.method, target.baseline):
-        if method not in comparison.methods:
-            _refuse(f"the comparison has no {method!r} (it ran {comparison.methods}).",
-                    f"Run lane_comparison.compare_methods(preset, methods=({target.baseline!r}, {target.method!r})).")
-    if preset.demos != lane_comparison.QUICK.demos or preset.imitation != lane_comparison.QUICK.imitation:
-        _refuse("the clone is not the course's narrow clone (the demonstrations or Algorithm 1's settings were changed).",
-                "The target is about repairing THIS clone with RL: keep preset.demos = lane_task.NARROW_DEMOS and "
-                "preset.imitation = lane_comparison.QUICK.imitation (target_preset does).")
-    if (tuple(preset.eval_spawn_indices), tuple(preset.eval_seeds), preset.eval_max_steps) != (
-            tuple(lane_task.ALL_SPAWNS), (0,), lane_comparison.QUICK.eval_max_steps):
-        _refuse("the evaluation was changed.",
-                "Every method is scored on the same episodes: all 12 spawn points, eval seed 0, 200 steps.")
-    steps = preset.env_steps(target.method)
+def _check_settings(settings, seeds, target: Target) -> tuple:
+    """The settings and seeds as the protocol allows them, or an ``ExerciseError`` that says why not."""
+    if isinstance(settings, lane_comparison.LaneComparison):
+        _refuse("it was given results; it runs the protocol itself, from your settings.",
+                "Pass your RRI settings (the RRIConfig you would give target_preset) and the seeds: "
+                "exercises.check_target(MY_RRI, seeds). A comparison computed elsewhere could carry any label, "
+                "so check_target runs and measures the clone and RRI itself.")
+    if type(settings) is not RRIConfig or type(settings.ppo) is not PPOConfig or type(settings.ppo.network) is not NetworkConfig:
+        _refuse(f"the settings are a {type(settings).__name__}, not an RRIConfig (with a PPOConfig and a NetworkConfig).",
+                "Build them from lane_comparison.QUICK.rri with dataclasses.replace (the notebook's rri_settings does).")
+    if isinstance(seeds, int) or not all(isinstance(s, int) and not isinstance(s, bool) for s in tuple(seeds)) or not tuple(seeds):
+        _refuse(f"the seeds must be a tuple of integers; got {seeds!r}.",
+                f"Use exercises.DEV_SEEDS while tuning and target.confirm_seeds = {target.confirm_seeds} for the claim.")
+    steps = (settings.ppo.epochs + settings.value_warmup_epochs) * settings.ppo.steps_per_epoch
     if steps > target.max_env_steps:
         _refuse(f"{target.method} takes {steps} learner env steps per seed; the budget is {target.max_env_steps}.",
                 "Count (value_warmup_epochs + epochs) x steps_per_epoch; spend the budget where it helps most.")
-    confirmation = tuple(preset.seeds) == tuple(target.confirm_seeds)
-    mine, base = comparison.summary(target.method, target.metric), comparison.summary(target.baseline, target.metric)
-    apart = mine[0] > base[0] and intervals_separate(mine, base)
-    result = TargetResult(apart and confirmation, confirmation, mine, base, steps, tuple(preset.seeds))
+    return tuple(seeds), steps
+
+
+def check_target(settings: RRIConfig, seeds: Sequence[int] = DEV_SEEDS, target: Target = LANE_TARGET,
+                 quiet: bool = False) -> TargetResult:
+    """Run the protocol with the student's RRI settings on ``seeds``, measure it, and say whether the target is reached.
+
+    Per seed: the course's narrow clone, RRI from it with ``settings``, and the fixed evaluation of
+    both (``target_preset`` -> ``lane_comparison.compare_methods``), all run here; the verdict comes
+    from what was measured here. A run on other seeds than ``target.confirm_seeds`` is a
+    development run: it is reported, but it cannot reach the target.
+
+    Args:
+        settings: an ``RRIConfig`` within the budget (every field is the student's choice).
+        seeds: the seeds to run (``DEV_SEEDS`` while tuning; ``target.confirm_seeds`` once, for the claim).
+        target: the target and its protocol.
+        quiet: print nothing.
+
+    Returns:
+        ``TargetResult``, with ``comparison`` the run itself (curves, per-seed values, policies).
+
+    Raises:
+        ExerciseError: results instead of settings, settings of another type, a budget above the
+            target's, seeds that are not integers.
+    """
+    require_intact(EXERCISE)
+    seeds, steps = _check_settings(settings, seeds, target)
+    comparison = lane_comparison.compare_methods(target_preset(settings, seeds), methods=(target.baseline, target.method),
+                                                 quiet=True)
+    result = verdict(comparison, steps, target)
     if not quiet:
-        kind = "confirmation run" if confirmation else f"development run (seeds {tuple(preset.seeds)}: not a claim)"
-        labels = lane_comparison.METHOD_LABELS
-        if result.reached:
-            verdict = "TARGET REACHED"
-        elif apart:
-            verdict = "intervals apart on these seeds; the claim needs the confirmation seeds"
-        elif mine[0] > base[0]:
-            verdict = "not reached: the intervals overlap"
-        else:
-            verdict = "not reached: no better than the baseline"
-        digits = 1 if target.metric == "mean_distance" else 2
-        print(f"{kind}, {steps} learner env steps per seed\n"
-              f"  {labels[target.baseline]:<16} {target.metric} {format_ci(*base, digits=digits)}\n"
-              f"  {labels[target.method]:<16} {target.metric} {format_ci(*mine, digits=digits)}\n"
-              f"  -> {verdict}")
+        print(describe_result(result, target))
     return result
 
 
-__all__ = ["DEV_SEEDS", "LANE_TARGET", "Target", "TargetResult", "check_target", "control_preset", "target_preset"]
+def verdict(comparison: lane_comparison.LaneComparison, env_steps: int, target: Target = LANE_TARGET) -> TargetResult:
+    """The target's verdict on a comparison that ``check_target`` ran: separated intervals on the confirmation seeds."""
+    seeds = tuple(comparison.preset.seeds)
+    confirmation = seeds == tuple(target.confirm_seeds)
+    mine, base = comparison.summary(target.method, target.metric), comparison.summary(target.baseline, target.metric)
+    apart = mine[0] > base[0] and intervals_separate(mine, base)
+    return TargetResult(apart and confirmation, confirmation, mine, base, env_steps, seeds, comparison)
+
+
+def describe_result(result: TargetResult, target: Target = LANE_TARGET) -> str:
+    """What ``check_target`` prints: the kind of run, both methods' mean and 95% CI, the verdict."""
+    kind = "confirmation run" if result.confirmation else f"development run (seeds {result.seeds}: not a claim)"
+    labels = lane_comparison.METHOD_LABELS
+    apart = result.method[0] > result.baseline[0] and intervals_separate(result.method, result.baseline)
+    if result.reached:
+        words = "TARGET REACHED"
+    elif apart:
+        words = "intervals apart on these seeds; the claim needs the confirmation seeds"
+    elif result.method[0] > result.baseline[0]:
+        words = "not reached: the intervals overlap"
+    else:
+        words = "not reached: no better than the baseline"
+    digits = 1 if target.metric == "mean_distance" else 2
+    return (f"{kind}, {result.env_steps} learner env steps per seed, run and measured by the checker\n"
+            f"  {labels[target.baseline]:<16} {target.metric} {format_ci(*result.baseline, digits=digits)}\n"
+            f"  {labels[target.method]:<16} {target.metric} {format_ci(*result.method, digits=digits)}\n"
+            f"  -> {words}")
+
+
+__all__ = ["DEV_SEEDS", "LANE_TARGET", "Target", "TargetResult", "check_target", "control_preset", "describe_result",
+           "target_preset", "verdict"]

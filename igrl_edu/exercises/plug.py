@@ -5,9 +5,9 @@ advantage_fn=, surrogate_fn=, update_fn=)``, ``policy_gradient.train(..., return
 ``ibrl.train(..., bonus_fn=)``. The helpers below pass the student's function there, wrapped by
 ``guarded``: a wrong shape, a non-tensor or a NaN stops training with an ``ExerciseError`` that
 says which function misbehaved. Nothing in the library is patched to reach the student's
-function: it goes in as an argument. The one thing ``guarded`` swaps, for the length of each call
-of the student's function and no longer, is the library's own reference, for a sentinel that
-stops a function that merely calls it (``igrl_edu.exercises.reference``).
+function: it goes in as an argument. Each call of it runs under the same guard as in the checkers
+(``igrl_edu.exercises.reference``): the library's own answer, the functions that compute it
+another way and the checkers' code cannot run inside it.
 
 The ``train_*`` helpers run the real trainer on a tiny Fake CARLA task (1 x 4 x 5 random
 images, 100-step episodes, a 32-32 MLP) that learns visibly in a few seconds on a CPU:
@@ -39,8 +39,12 @@ from igrl_edu.algorithms.config import NetworkConfig
 from igrl_edu.algorithms.training import TrainResult
 from igrl_edu.envs import FAKE_CARLA_ID
 from igrl_edu.envs.experts import GaussianExpert
+from igrl_edu.exercises.bonus import BONUS_FORBIDDEN
 from igrl_edu.exercises.engine import ExerciseError, without_reference
+from igrl_edu.exercises.integrity import require_intact
+from igrl_edu.exercises.returns import RETURN_FAMILY
 from igrl_edu.exercises.reward_hook import HOOK_FORBIDDEN
+from igrl_edu.exercises.surrogate import SURROGATE_FORBIDDEN
 from igrl_edu.exercises.update import UPDATE_FORBIDDEN, UPDATE_KEYS, stats_problem
 from igrl_edu.policies import GaussianPolicy
 
@@ -88,22 +92,27 @@ def _il_policy(il_policy: Optional[GaussianPolicy], env, env_kwargs) -> Gaussian
     return tiny_il_policy(env_kwargs=env_kwargs)
 
 
-def guarded(fn: Callable, name: str, shape_from: int = 0, reference: Optional[Callable] = None) -> Callable:
+def guarded(fn: Callable, name: str, shape_from: int = 0, reference: Optional[Callable] = None,
+            forbidden: Optional[dict] = None) -> Callable:
     """Wrap ``fn`` so that a bad answer during training raises a clear ``ExerciseError``.
 
     Checked on every call: the answer is a tensor, of the shape of ``args[shape_from]``, finite,
-    and differentiable when an input requires grad. With ``reference``, ``fn`` may not use it
-    (``ReferenceUsedError``, as in the checkers): refused at once if it holds it by name, and
-    stopped if it calls it (a sentinel stands in the library's modules during each call).
+    and differentiable when an input requires grad. With ``reference`` (or ``forbidden``), ``fn``
+    may not use it (``ReferenceUsedError``, as in the checkers): refused at once if it holds it,
+    and stopped if it runs it (each call runs under the checkers' guard).
 
     Args:
         fn: the student's function.
         name: the library function it replaces (for the message).
         shape_from: index of the positional argument whose shape the answer must have.
         reference: the library's function that ``fn`` replaces, off limits to ``fn``.
+        forbidden: display name -> library object, everything off limits (default ``{name: reference}``).
     """
-    if reference is not None:
-        fn = without_reference(f"training with your function in place of {name}", fn, {name: reference})
+    require_intact(f"training with your function in place of {name}")
+    if forbidden is None and reference is not None:
+        forbidden = {name: reference}
+    if forbidden is not None:
+        fn = without_reference(f"training with your function in place of {name}", fn, forbidden)
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -147,7 +156,7 @@ def train_with_student_gae(
     """
     config, env_kwargs = _task(config, tiny_ppo_config, env, env_kwargs)
     return ppo.train(env, config, policy=policy, env_kwargs=env_kwargs, quiet=quiet, desc="PPO (your GAE)",
-                     advantage_fn=guarded(fn, "core.gae_advantages", reference=core.gae_advantages))
+                     advantage_fn=guarded(fn, "core.gae_advantages", forbidden=RETURN_FAMILY))
 
 
 def train_with_student_surrogate(
@@ -172,7 +181,7 @@ def train_with_student_surrogate(
     """
     config, env_kwargs = _task(config, tiny_ppo_config, env, env_kwargs)
     return ppo.train(env, config, policy=policy, env_kwargs=env_kwargs, quiet=quiet, desc="PPO (your surrogate)",
-                     surrogate_fn=guarded(fn, "core.clipped_surrogate", reference=core.clipped_surrogate))
+                     surrogate_fn=guarded(fn, "core.clipped_surrogate", forbidden=SURROGATE_FORBIDDEN))
 
 
 def train_pg_with_student_returns(
@@ -194,7 +203,7 @@ def train_pg_with_student_returns(
     """
     config, env_kwargs = _task(config, tiny_pg_config, env, env_kwargs)
     return policy_gradient.train(env, config, policy=policy, env_kwargs=env_kwargs, quiet=quiet, desc="PG (your returns)",
-                                 returns_fn=guarded(fn, "core.discounted_returns", reference=core.discounted_returns))
+                                 returns_fn=guarded(fn, "core.discounted_returns", forbidden=RETURN_FAMILY))
 
 
 def tiny_il_policy(n_demos: int = 2000, epochs: int = 10, seed: int = 0, env_kwargs: Optional[dict] = None) -> GaussianPolicy:
@@ -236,12 +245,13 @@ def train_ibrl_with_student_bonus(
     config, env_kwargs = _task(config, tiny_ibrl_config, env, env_kwargs)
     il_policy = _il_policy(il_policy, env, env_kwargs)
     return ibrl.train(env, il_policy, config, policy=policy, env_kwargs=env_kwargs, quiet=quiet, desc="IBRL (your bonus)",
-                      bonus_fn=guarded(fn, "ibrl.imitation_bonus", shape_from=1, reference=ibrl.imitation_bonus))
+                      bonus_fn=guarded(fn, "ibrl.imitation_bonus", shape_from=1, forbidden=BONUS_FORBIDDEN))
 
 
 def guarded_update(fn: Callable) -> Callable:
     """Wrap a student's PPO update for ``ppo.train``: it may not use ``ppo.update``/``ppo.ppo_losses``,
     and it must return the five diagnostics as finite numbers (the trainer's history columns)."""
+    require_intact("training with your update in place of ppo.update")
     fn = without_reference("training with your update in place of ppo.update", fn, UPDATE_FORBIDDEN)
 
     @functools.wraps(fn)
@@ -306,6 +316,7 @@ def train_ibrl_with_student_hook(
     """
     config, env_kwargs = _task(config, tiny_ibrl_config, env, env_kwargs)
     il_policy = _il_policy(il_policy, env, env_kwargs)
+    require_intact("training with your reward hook in place of ibrl.ImitationBonus")
     make = without_reference("training with your reward hook in place of ibrl.ImitationBonus", make_bonus, HOOK_FORBIDDEN)
     hook = make(copy.deepcopy(il_policy).eval().to(config.ppo.network.device), config.bonus_lambda)
     hook = guarded(without_reference("training with your reward hook", hook, HOOK_FORBIDDEN),

@@ -1,170 +1,506 @@
-"""The library's reference is off limits while a student's function is checked or trained.
+"""The library's answer is off limits while a student's function is checked or trained.
 
 A checker compares the student's function with the library's (``core.gae_advantages``,
-``ppo.update``, ...). A function that merely calls that reference would pass every case and
-teach nothing, so the checkers and the plug-in trainers refuse it in two ways:
+``ppo.update``, ...). A function that gets that answer from the library by another road would
+pass every case and teach nothing. What counts as the answer is named per exercise, in a
+``Forbidden``: the reference itself; the library functions that compute the same thing another
+way (``core.gae_advantages`` with V = 0 and lambda = 1 is the reward-to-go, and
+``core.discounted_returns`` of the TD residuals with gamma * lambda is GAE); and always the
+checkers' own code (their wrong answers are the reference with one switch turned, so a wrong
+answer with the switch turned back is the reference).
 
-1. **Before running it** (``find_reference``): the student's function is the reference itself,
-   or its code loads the reference by a global name (``from igrl_edu.algorithms.core import
-   gae_advantages`` in the notebook, then ``gae_advantages(...)`` in the function), or holds it
-   in a closure, a default argument or a ``functools.partial``; helper functions and classes the
-   student defined are followed too.
-2. **While running it** (``Sentinels``): every attribute of every loaded ``igrl_edu`` module that
-   is the reference (``core.gae_advantages``, and aliases such as ``ppo.gae_advantages``) is
-   replaced by a sentinel that raises when called, and put back afterwards, whatever happens.
-   A call through a module (``core.gae_advantages(...)``) therefore fails at once.
+The guard works on code objects, not on names, in two places:
 
-The checker itself compares with a ``private_copy`` of the reference: a function with the same
-code and its own snapshot of the module's globals, which the sentinels do not reach.
+1. **Before running** (``Forbidden.find``): the function passed and everything it reaches (the
+   globals its code loads, its closure, its defaults, ``functools.partial`` arguments, bound
+   methods, ``__wrapped__``, the attributes of the student's classes and instances, containers
+   of any size, ``SimpleNamespace`` objects) is compared with the forbidden functions by code:
+   the very code object (a ``types.FunctionType`` copy with other globals is still the same
+   code), or the same bytecode (a copy compiled from ``inspect.getsource``: equal ``co_code``,
+   ``co_consts`` and ``co_names``). A student's class that subclasses a forbidden class is
+   refused too.
+2. **While running** (``Guard``): for the length of the student's call, a trace function
+   (``sys.settrace``, and ``threading.settrace`` for threads started meanwhile) sees every Python
+   frame that starts and refuses one whose code is forbidden as above, or is the checkers' code
+   called from outside the checkers (except the few objects the checkers hand to the student:
+   ``student_facing``). Whatever the road (a module attribute looked up at run time, a stash, an
+   empty subclass whose inherited method runs, a copy made inside the function), a forbidden
+   function cannot run without a frame of its code. A refusal sticks: a function that catches
+   the error and carries on is refused when it returns, and so is one that switched the trace
+   function off.
 
-What is forbidden is named per exercise (a dict ``display name -> object``); a library function
-that only does part of the work (``core.td_residuals`` for GAE, ``core.normalize``) stays allowed.
+What the guard cannot see, and the grading notes say: an algorithm rewritten by hand from the
+library's source (a copy whose text was edited, even a renamed global, has other bytecode);
+work done in another process; code that switches the trace function off and back on again
+inside the student's function; weights or answers smuggled in from a file. Short formulas
+(``clipped_surrogate``, ``imitation_bonus``) are compared by bytecode only together with their
+docstring: a student's one-liner can be the library's instruction for instruction.
 """
 from __future__ import annotations
 
 import dis
 import functools
 import inspect
+import os
 import sys
+import sysconfig
+import threading
 import types
-from typing import Callable, Dict, Optional, Tuple
+from typing import Callable, Dict, Iterable, Optional, Tuple
 
-#: Code from these packages is not the student's: it is not searched for the reference.
+#: The checkers' own source files: code from them may be called by the checkers only.
+CHECKER_DIR = os.path.dirname(os.path.abspath(__file__))
+#: The package's source files: only code from these is ever forbidden (never torch's decorators).
+PACKAGE_DIR = os.path.dirname(CHECKER_DIR)
+#: Code of at least this many instructions is compared without its docstring (a copy whose
+#: docstring was deleted); shorter code only with it (a student's one-liner may equal the library's).
+LONG_CODE = 60
+#: The static search stops after this many objects (the run-time guard does not depend on it).
+MAX_SEARCHED = 50_000
+#: Code from these packages is not the student's: its globals are not searched.
 _NOT_STUDENT_CODE = ("igrl_edu", "torch", "numpy", "gymnasium", "pymunk", "matplotlib", "builtins", "functools")
-#: How deep helper functions are followed from the student's function.
-_MAX_DEPTH = 6
-#: Containers (a dict of functions, say) larger than this are not searched.
-_MAX_ITEMS = 100
 
 
-def private_copy(obj):
-    """A copy of a library function that the sentinels cannot reach (other objects: returned as they are).
-
-    The copy has the same code, defaults and closure, and a snapshot of its module's globals taken
-    now: a sentinel put into the module later (``core.td_residuals``, ``ppo.ppo_losses``) does not
-    change what the copy calls.
-    """
-    if not isinstance(obj, types.FunctionType):
-        return obj
-    copy = types.FunctionType(obj.__code__, dict(obj.__globals__), obj.__name__, obj.__defaults__, obj.__closure__)
-    copy.__kwdefaults__ = obj.__kwdefaults__
-    copy.__qualname__, copy.__doc__, copy.__module__ = obj.__qualname__, obj.__doc__, obj.__module__
-    return copy
+# --------------------------------------------------------------------------------------------
+# Code objects and their fingerprints
+# --------------------------------------------------------------------------------------------
 
 
-def _global_names(code: types.CodeType) -> set:
-    """The names ``code`` (and the functions defined inside it) load as globals."""
-    names = set()
-    for ins in dis.get_instructions(code):
-        if ins.opname in ("LOAD_GLOBAL", "LOAD_NAME") and isinstance(ins.argval, str):
-            names.add(ins.argval)
+def nested_codes(code: types.CodeType) -> Iterable[types.CodeType]:
+    """``code`` and every code object compiled inside it (lambdas, inner functions, comprehensions)."""
+    yield code
     for const in code.co_consts:
         if isinstance(const, types.CodeType):
-            names |= _global_names(const)
-    return names
+            yield from nested_codes(const)
+
+
+def has_docstring(code: types.CodeType) -> bool:
+    """A function's first constant is its docstring (or None); a comprehension's is just a constant."""
+    return not code.co_name.startswith("<") and bool(code.co_consts) and isinstance(code.co_consts[0], str)
+
+
+def _const_key(const):
+    if isinstance(const, types.CodeType):
+        return ("code", fingerprint(const))
+    if isinstance(const, (tuple, frozenset)):
+        return (type(const).__name__, tuple(_const_key(c) for c in const))
+    return (type(const).__name__, const)
+
+
+def _instructions(code: types.CodeType) -> tuple:
+    """The instructions of ``code``, independent of where and how it was compiled.
+
+    Jump targets become instruction indices, locals are named by slot, and the two ways 3.11
+    compiles ``module.attr(...)`` (``LOAD_GLOBAL`` + ``LOAD_ATTR`` when the module was imported in the
+    same file, ``LOAD_METHOD`` otherwise) are one: a function pasted into a notebook cell is
+    compiled without the file's ``import torch``.
+    """
+    raw = [ins for ins in dis.get_instructions(code) if ins.opname not in ("CACHE", "EXTENDED_ARG", "NOP")]
+    index = {ins.offset: i for i, ins in enumerate(raw)}
+    out = []
+    for ins in raw:
+        op, arg = ins.opname, ins.argval
+        if op == "LOAD_ATTR" and out and out[-1][0] == "LOAD_GLOBAL" and out[-1][2]:
+            op = "LOAD_METHOD"  # NULL + module, then the attribute: a method-style call
+        if ins.opcode in dis.hasjrel or ins.opcode in dis.hasjabs:
+            arg = index.get(ins.argval, ins.argval)
+        elif op in ("LOAD_CONST", "KW_NAMES", "RETURN_CONST"):
+            arg = _const_key(ins.argval)
+        elif ins.opcode in dis.haslocal or ins.opcode in dis.hasfree:
+            arg = ins.arg  # the slot, not the name: renamed locals are the same code
+        if op == "LOAD_GLOBAL":
+            out.append((op, ins.argval, bool(ins.arg & 1)))
+        else:
+            out.append((op, arg))
+    return tuple((entry[0], entry[1]) if entry[0] == "LOAD_GLOBAL" else entry for entry in out)
+
+
+def fingerprint(code: types.CodeType, with_docstring: bool = True) -> tuple:
+    """What a recompiled copy shares with the original: its instructions, constants, names and arguments.
+
+    Not the name, the file, the line numbers, the local variables' names nor the way a module's
+    attribute is loaded: a copy compiled from ``inspect.getsource`` text (renamed, its locals
+    renamed, pasted into a cell) has the same fingerprint. ``with_docstring=False`` leaves the
+    docstring out (a copy whose docstring was deleted).
+    """
+    doc = code.co_consts[0] if with_docstring and has_docstring(code) else None
+    return (_instructions(code), doc, code.co_argcount, code.co_posonlyargcount, code.co_kwonlyargcount,
+            code.co_flags & (inspect.CO_VARARGS | inspect.CO_VARKEYWORDS | inspect.CO_GENERATOR))
+
+
+def code_size(code: types.CodeType) -> int:
+    """Instructions in ``code`` (what ``LONG_CODE`` is measured in)."""
+    return sum(1 for ins in dis.get_instructions(code) if ins.opname != "CACHE")
+
+
+_INFO: Dict[int, tuple] = {}  # id(code) -> (code, fingerprint, fingerprint without docstring, size)
+
+
+def code_info(code: types.CodeType) -> tuple:
+    """(fingerprint, fingerprint without the docstring, size) of ``code``, computed once per code object."""
+    entry = _INFO.get(id(code))
+    if entry is None or entry[0] is not code:
+        entry = _INFO[id(code)] = (code, fingerprint(code), fingerprint(code, with_docstring=False), code_size(code))
+    return entry[1:]
+
+
+def _third_party_roots() -> tuple:
+    paths = sysconfig.get_paths()
+    return tuple(os.path.abspath(paths[k]) + os.sep for k in ("stdlib", "platstdlib", "purelib", "platlib") if k in paths)
+
+
+_THIRD_PARTY = _third_party_roots()
+
+
+def _package_code(code: types.CodeType, root: str = PACKAGE_DIR) -> bool:
+    return os.path.abspath(code.co_filename).startswith(root + os.sep)
+
+
+def functions_of(obj) -> Iterable[types.FunctionType]:
+    """The functions an object stands for: itself (unwrapped), a class's methods, a module's own (top-level) functions."""
+    if isinstance(obj, (staticmethod, classmethod)):
+        yield from functions_of(obj.__func__)
+    elif isinstance(obj, property):
+        for f in (obj.fget, obj.fset, obj.fdel):
+            if f is not None:
+                yield from functions_of(f)
+    elif inspect.ismethod(obj):
+        yield from functions_of(obj.__func__)
+    elif isinstance(obj, types.FunctionType):
+        yield obj
+        inner = inspect.unwrap(obj)
+        if inner is not obj:
+            yield inner
+    elif isinstance(obj, type):
+        for value in vars(obj).values():
+            yield from functions_of(value)
+    elif isinstance(obj, types.ModuleType):  # its own functions (its classes are data: configs, results)
+        for value in list(vars(obj).values()):
+            if getattr(value, "__module__", None) == obj.__name__ and isinstance(value, types.FunctionType):
+                yield from functions_of(value)
+
+
+# --------------------------------------------------------------------------------------------
+# Objects the checkers hand to the student's code (their methods may run inside the guard)
+# --------------------------------------------------------------------------------------------
+
+_STUDENT_FACING: set = set()  # ids of code objects
+_STUDENT_FACING_CODES: list = []  # keeps them alive, so that the ids stay theirs
+
+
+def student_facing(obj):
+    """Decorator: ``obj`` (a function or class of the checkers) is handed to the student's code,
+    which may call it (``PointWorld``, ``point_expert``, the recording ``fit``, ``CountingAdam``...)."""
+    for fn in functions_of(obj):
+        for code in nested_codes(fn.__code__):
+            _STUDENT_FACING.add(id(code))
+            _STUDENT_FACING_CODES.append(code)
+    return obj
+
+
+@functools.lru_cache(maxsize=1)
+def _checker_catalogue() -> Tuple[frozenset, frozenset]:
+    """Fingerprints of the checkers' own code (compiled from their files), student-facing code left out.
+
+    Compiled from the files rather than collected from the modules, so that every lambda and
+    inner function is in it, whatever it is named and wherever it is kept.
+    """
+    facing = {code_info(c)[0] for c in _STUDENT_FACING_CODES}
+    exact, loose = set(), set()
+    for name in sorted(os.listdir(CHECKER_DIR)):
+        if not name.endswith(".py"):
+            continue
+        path = os.path.join(CHECKER_DIR, name)
+        with open(path, encoding="utf-8") as f:
+            module_code = compile(f.read(), path, "exec")
+        for code in nested_codes(module_code):
+            if code is module_code or code.co_name.startswith("<") and code.co_name != "<lambda>":
+                continue  # the module body, comprehensions' bodies: never called by a student
+            fp, fp_loose, size = code_info(code)
+            if fp in facing or size < LONG_CODE:
+                continue
+            exact.add(fp)
+            loose.add(fp_loose)
+    return frozenset(exact), frozenset(loose)
+
+
+def checker_files() -> frozenset:
+    """The ``co_filename`` of the checkers' code, as their code objects carry it."""
+    return frozenset(os.path.join(CHECKER_DIR, n) for n in os.listdir(CHECKER_DIR) if n.endswith(".py")) | frozenset(
+        fn.__code__.co_filename for fn in (student_facing, fingerprint))
+
+
+# --------------------------------------------------------------------------------------------
+# What an exercise forbids
+# --------------------------------------------------------------------------------------------
+
+#: A verdict: None (allowed), ``_CHECKER`` (the checkers' code: allowed when the checkers call it),
+#: or (display name, how it matched).
+_CHECKER = ("the checkers' own code", "checker")
+
+
+class Forbidden:
+    """The code that a student's function may not run, for one exercise.
+
+    Args:
+        objects: display name -> a library function, class (its methods) or module (its own
+            functions and classes), e.g. ``{"core.gae_advantages": core.gae_advantages}``.
+        checkers: also forbid the checkers' own code (default; the plug-in trainers too).
+    """
+
+    def __init__(self, objects: Dict[str, object], checkers: bool = True):
+        self.objects = dict(objects)
+        self.checkers = checkers
+        self._by_id: Dict[int, str] = {}  # id(code) -> display name
+        self._keep: list = []  # the codes (and objects) whose ids are keys
+        self._exact: Dict[tuple, str] = {}
+        self._loose: Dict[tuple, str] = {}
+        self._classes: Dict[int, str] = {}
+        self._objects: Dict[int, str] = {}
+        for given, obj in self.objects.items():
+            if not isinstance(obj, types.ModuleType):  # a module stands for its functions, not itself
+                self._objects[id(obj)] = given
+            self._keep.append(obj)
+            if isinstance(obj, type):
+                self._classes[id(obj)] = given
+            for fn in functions_of(obj):
+                # a module stands for its functions: name each by its own name
+                name = f"{given}.{fn.__qualname__}" if isinstance(obj, types.ModuleType) else given
+                self._objects[id(fn)] = name
+                for code in nested_codes(fn.__code__):
+                    if not _package_code(code):
+                        continue  # a decorator's wrapper (torch.no_grad): shared with everyone's code
+                    self._by_id[id(code)] = name
+                    self._keep.append(code)
+                    exact, loose, size = code_info(code)
+                    if has_docstring(code) or size >= LONG_CODE:
+                        self._exact.setdefault(exact, name)
+                    if size >= LONG_CODE:
+                        self._loose.setdefault(loose, name)
+        self._checker_files = checker_files()
+        self._checker_exact, self._checker_loose = _checker_catalogue() if checkers else (frozenset(), frozenset())
+
+    @property
+    def names(self) -> list:
+        return list(self.objects)
+
+    def verdict(self, code: types.CodeType):
+        """None if ``code`` may run; ``_CHECKER`` for the checkers' code; else (name, how)."""
+        name = self._by_id.get(id(code))
+        if name is not None:
+            return name, "the same code"
+        if code.co_filename in self._checker_files:
+            return None if (id(code) in _STUDENT_FACING or not self.checkers) else _CHECKER
+        if _package_code(code):
+            return None  # the library's own code: allowed unless named above
+        filename = os.path.abspath(code.co_filename)
+        if filename.startswith(_THIRD_PARTY) or code.co_filename.startswith("<frozen"):
+            return None  # torch, numpy, the standard library: no copies of ours live there
+        exact, loose, size = code_info(code)
+        name = self._exact.get(exact)
+        if name is None and size >= LONG_CODE:
+            name = self._loose.get(loose)
+        if name is not None:
+            return name, "a copy of its code"
+        if self.checkers and (exact in self._checker_exact or (size >= LONG_CODE and loose in self._checker_loose)):
+            return _CHECKER[0], "a copy of its code"
+        return None
+
+    # ---------------------------------------------------------------------------- static search
+    def find(self, fn) -> Optional[Tuple[str, str]]:
+        """(display name, how it is reached) if ``fn`` is or statically reaches forbidden code, else None."""
+        seen: set = set()
+        budget = [MAX_SEARCHED]
+
+        def link(where: str, depth: int) -> str:
+            return f"{where} is" if depth == 0 or where.endswith(("you passed", "in it")) and depth <= 1 else f"{where} reaches"
+
+        def check_code(code, where, depth) -> Optional[Tuple[str, str]]:
+            verdict = self.verdict(code)
+            if verdict is None:
+                return None
+            name, how = verdict
+            if how == "checker":
+                return name, f"{link(where, depth)} the checkers' code `{code.co_qualname}`"
+            return name, f"{link(where, depth)} {name}" + (", a copy of its code" if how != "the same code" else "")
+
+        def search(obj, where: str, depth: int) -> Optional[Tuple[str, str]]:
+            if id(obj) in self._objects:
+                return self._objects[id(obj)], f"{link(where, depth)} {self._objects[id(obj)]}"
+            if id(obj) in seen or budget[0] <= 0 or depth > 12:
+                return None
+            seen.add(id(obj))
+            budget[0] -= 1
+            found = []
+            if isinstance(obj, functools.partial):
+                found += [(obj.func, where), *((a, where) for a in obj.args), *((v, where) for v in obj.keywords.values())]
+            elif inspect.ismethod(obj):
+                found += [(obj.__func__, where), (obj.__self__, where)]
+            elif isinstance(obj, types.FunctionType):
+                hit = check_code(obj.__code__, where, depth)
+                if hit is not None:
+                    return hit
+                if not _is_student_code(obj):
+                    return None
+                wrapped = getattr(obj, "__wrapped__", None)
+                if wrapped is not None:
+                    found.append((wrapped, where))
+                for code in nested_codes(obj.__code__):
+                    for name in code.co_names:
+                        if name in obj.__globals__:
+                            found.append((obj.__globals__[name], f"the name `{name}` in {obj.__qualname__}"))
+                for cell, name in zip(obj.__closure__ or (), obj.__code__.co_freevars):
+                    try:
+                        found.append((cell.cell_contents, f"the variable `{name}` that {obj.__qualname__} closes over"))
+                    except ValueError:  # an empty cell
+                        pass
+                for value in (obj.__defaults__ or ()) + tuple((obj.__kwdefaults__ or {}).values()):
+                    found.append((value, f"a default argument of {obj.__qualname__}"))
+            elif isinstance(obj, type):
+                for base in obj.__mro__[1:]:
+                    if id(base) in self._classes:
+                        return self._classes[id(base)], f"{where}: your class {obj.__qualname__} subclasses it"
+                if not _is_student_code(obj):
+                    return None
+                found += [(v, f"{where} ({obj.__qualname__}.{k})") for k, v in vars(obj).items()
+                          if not (k.startswith("__") and k.endswith("__")) or callable(v)]
+            elif isinstance(obj, (staticmethod, classmethod)):
+                found.append((obj.__func__, where))
+            elif isinstance(obj, property):
+                found += [(f, where) for f in (obj.fget, obj.fset, obj.fdel) if f is not None]
+            elif isinstance(obj, dict):
+                found += [(v, where) for v in list(obj.values())]
+            elif isinstance(obj, (list, tuple, set, frozenset)):
+                found += [(v, where) for v in list(obj)]
+            elif isinstance(obj, types.SimpleNamespace):
+                found += [(v, where) for v in vars(obj).values()]
+            elif isinstance(obj, types.ModuleType) or not hasattr(obj, "__dict__") and not callable(obj):
+                return None
+            else:  # an instance: its class, and its attributes when the class is the student's
+                found.append((type(obj), where))
+                if _is_student_code(type(obj)):
+                    try:
+                        found += [(v, where) for v in list(vars(obj).values())]
+                    except TypeError:
+                        pass
+            for value, at in found:
+                hit = search(value, at, depth + 1)
+                if hit is not None:
+                    return hit
+            return None
+
+        return search(fn, "the function you passed", 0)
 
 
 def _is_student_code(obj) -> bool:
     module = getattr(obj, "__module__", None) or ""
-    return not module.split(".")[0] in _NOT_STUDENT_CODE
+    return module.split(".")[0] not in _NOT_STUDENT_CODE
 
 
-def find_reference(fn, forbidden: Dict[str, object]) -> Optional[Tuple[str, str]]:
-    """(display name, how it is reached) if ``fn`` is or statically reaches a forbidden object, else None.
+# --------------------------------------------------------------------------------------------
+# The run-time guard
+# --------------------------------------------------------------------------------------------
 
-    Follows: the object itself, ``functools.partial``, bound methods, ``__wrapped__``, and, in
-    the student's own functions and classes, the globals their code loads, closure cells and
-    default arguments. Calls through a module attribute (``core.gae_advantages``) are not seen
-    here: the ``Sentinels`` catch them when they happen.
+
+class Violation(Exception):
+    """Raised inside the student's call when forbidden code starts; the checker turns it into its message.
+
+    Attributes:
+        kind: ``"reference"`` (forbidden library code ran), ``"copy"`` (a copy of its code ran),
+            ``"checker"`` (the checkers' own code ran), ``"limit"`` (a counted frame beyond its
+            limit) or ``"switched_off"`` (the trace function was gone when the function returned).
+        name: the display name of what was reached (or the counter's name).
+        detail: the code's qualified name, or the limit.
     """
-    targets = {id(obj): name for name, obj in forbidden.items()}
-    seen: set = set()
 
-    def search(obj, how: str, depth: int) -> Optional[Tuple[str, str]]:
-        if id(obj) in targets:
-            return targets[id(obj)], how
-        if depth > _MAX_DEPTH or id(obj) in seen:
-            return None
-        seen.add(id(obj))
-        found = []
-        if isinstance(obj, functools.partial):
-            found += [(obj.func, how), *((a, how) for a in obj.args), *((v, how) for v in obj.keywords.values())]
-        elif inspect.ismethod(obj):
-            found.append((obj.__func__, how))
-        elif isinstance(obj, types.FunctionType):
-            if not _is_student_code(obj):
-                return None
-            wrapped = getattr(obj, "__wrapped__", None)
-            if wrapped is not None:
-                found.append((wrapped, how))
-            for name in sorted(_global_names(obj.__code__)):
-                if name in obj.__globals__:
-                    found.append((obj.__globals__[name], f"the name `{name}` in {obj.__qualname__}"))
-            for cell, name in zip(obj.__closure__ or (), obj.__code__.co_freevars):
-                try:
-                    found.append((cell.cell_contents, f"the variable `{name}` that {obj.__qualname__} closes over"))
-                except ValueError:  # an empty cell
-                    pass
-            for value in (obj.__defaults__ or ()) + tuple((obj.__kwdefaults__ or {}).values()):
-                found.append((value, f"a default argument of {obj.__qualname__}"))
-        elif isinstance(obj, type):
-            if not _is_student_code(obj):
-                return None
-            found += [(v, how) for v in vars(obj).values() if isinstance(v, (types.FunctionType, staticmethod, classmethod))]
-        elif isinstance(obj, (staticmethod, classmethod)):
-            found.append((obj.__func__, how))
-        elif isinstance(obj, (list, tuple, set, frozenset, dict)) and len(obj) <= _MAX_ITEMS:  # a stash of functions
-            found += [(v, how) for v in (obj.values() if isinstance(obj, dict) else obj)]
-        elif callable(obj) and _is_student_code(type(obj)):  # an instance of the student's class
-            found.append((type(obj), how))
-        for value, where in found:
-            hit = search(value, where, depth + 1)
-            if hit is not None:
-                return hit
-        return None
-
-    return search(fn, "the function you passed is that function", 0)
+    def __init__(self, kind: str, name: str, detail: str = ""):
+        super().__init__(f"{kind}: {name} {detail}".strip())
+        self.kind, self.name, self.detail = kind, name, detail
 
 
-class Sentinels:
-    """A context manager: while active, the forbidden objects in ``igrl_edu``'s modules are sentinels.
+class Guard:
+    """Runs a student's function with every Python frame it starts checked against a ``Forbidden``.
 
     Args:
-        forbidden: display name -> object (a function or class of the library).
-        make_sentinel: display name -> the callable to put in its place (it should raise).
+        forbidden: what may not run.
+        on_violation: ``Violation -> exception`` to raise (the checker's one-line message).
+        counted: code object -> counter name: frames of these codes are counted (``counts``),
+            e.g. an environment's ``step`` to hold a training loop to its budget.
+        limits: counter name -> the most frames allowed; one more is a violation.
 
-    The places (module, attribute) are found when the object is made, so that entering and
-    leaving costs a few assignments (the plug-in trainers enter once per call of the student's
-    function). Nesting is allowed; every attribute is put back on exit, also after an error.
+    ``guard.call(fn, *args, **kwargs)`` returns what ``fn`` returns. Nesting is allowed (the
+    trace function already set, a debugger's or a coverage tool's, is called as well).
     """
 
-    def __init__(self, forbidden: Dict[str, object], make_sentinel: Callable[[str], Callable]):
-        targets = {id(obj): (name, obj) for name, obj in forbidden.items()}
-        self._places = []  # (module, attribute, original, sentinel)
-        sentinels = {name: make_sentinel(name) for name in forbidden}
-        for module_name, module in list(sys.modules.items()):
-            if module is None or not (module_name == "igrl_edu" or module_name.startswith("igrl_edu.")):
-                continue
-            for attr, value in list(vars(module).items()):
-                if id(value) in targets and targets[id(value)][1] is value:
-                    name = targets[id(value)][0]
-                    self._places.append((module, attr, value, sentinels[name]))
-        self._depth = 0
+    def __init__(self, forbidden: Forbidden, on_violation: Callable[[Violation], Exception],
+                 counted: Optional[dict] = None, limits: Optional[dict] = None):
+        self.forbidden, self.on_violation = forbidden, on_violation
+        self._counted = {id(code): name for code, name in (counted or {}).items()}
+        self._counted_codes = list((counted or {}).keys())
+        self.limits = dict(limits or {})
+        self.counts = {name: 0 for name in self._counted.values()}
+        self._verdicts: Dict[int, object] = {}
+        self._seen_codes: list = []  # keeps every code whose id is a key of _verdicts alive
 
-    @property
-    def places(self) -> list:
-        """``module.attribute`` names that are replaced while active."""
-        return [f"{module.__name__}.{attr}" for module, attr, _, _ in self._places]
+    def call(self, fn: Callable, *args, **kwargs):
+        violation: list = []
+        verdicts, seen, verdict_of = self._verdicts, self._seen_codes, self.forbidden.verdict
+        counted, counts, limits = self._counted, self.counts, self.limits
+        files = self.forbidden._checker_files
+        previous, previous_threads = sys.gettrace(), threading.gettrace()
 
-    def __enter__(self) -> "Sentinels":
-        if self._depth == 0:
-            for module, attr, _, sentinel in self._places:
-                setattr(module, attr, sentinel)
-        self._depth += 1
-        return self
+        def tracer(frame, event, arg):
+            local = previous(frame, event, arg) if previous is not None else None
+            if event != "call":
+                return local
+            code = frame.f_code
+            key = id(code)
+            verdict = verdicts.get(key, seen)  # `seen` stands for "not looked at yet"
+            if verdict is seen:
+                verdict = verdicts[key] = verdict_of(code)
+                seen.append(code)
+            if verdict is not None:
+                if verdict is _CHECKER:
+                    back = frame.f_back
+                    if back is None or back.f_code.co_filename not in files:
+                        violation.append(Violation("checker", _CHECKER[0], code.co_qualname))
+                        raise violation[-1]
+                else:
+                    kind = "reference" if verdict[1] == "the same code" else "copy"
+                    violation.append(Violation(kind, verdict[0], code.co_qualname))
+                    raise violation[-1]
+            if key in counted:
+                name = counted[key]
+                counts[name] += 1
+                if name in limits and counts[name] > limits[name]:
+                    violation.append(Violation("limit", name, str(limits[name])))
+                    raise violation[-1]
+            return local
 
-    def __exit__(self, *exc) -> None:
-        self._depth -= 1
-        if self._depth == 0:
-            for module, attr, original, _ in self._places:
-                setattr(module, attr, original)
+        sys.settrace(tracer)
+        threading.settrace(tracer)
+        try:
+            result = fn(*args, **kwargs)
+        except BaseException:
+            sys.settrace(previous)
+            threading.settrace(previous_threads)
+            if violation:  # whatever the student's code made of it
+                raise self.on_violation(violation[0]) from None
+            raise
+        still_ours = sys.gettrace() is tracer
+        sys.settrace(previous)
+        threading.settrace(previous_threads)
+        if violation:  # caught and swallowed by the student's code: refused all the same
+            raise self.on_violation(violation[0])
+        if not still_ours:
+            raise self.on_violation(Violation("switched_off", "sys.settrace"))
+        return result
+
+    def wrap(self, fn: Callable) -> Callable:
+        """``fn`` that runs under this guard on every call."""
+
+        @functools.wraps(fn)
+        def guarded(*args, **kwargs):
+            return self.call(fn, *args, **kwargs)
+
+        return guarded

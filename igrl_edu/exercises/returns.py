@@ -12,12 +12,21 @@ from igrl_edu.exercises.engine import (
     Mistake,
     bools,
     floats,
+    fresh_seed,
     over_time_first,
     random_shapes,
     run_cases,
 )
 
-
+#: What a returns or advantages exercise may not run: the two references and the library functions
+#: that compute the same sums (GAE with V = 0 and lambda = 1 IS the reward-to-go; the reward-to-go of
+#: the TD residuals with gamma * lambda IS GAE; episode_totals and eq4_advantage are built on them).
+RETURN_FAMILY = {
+    "core.discounted_returns": core.discounted_returns,
+    "core.gae_advantages": core.gae_advantages,
+    "core.episode_totals": core.episode_totals,
+    "core.eq4_advantage": core.eq4_advantage,
+}
 
 RETURN_ARGS = ("rew", "gamma", "done")
 
@@ -149,7 +158,11 @@ def check_discounted_returns(fn: Callable, quiet: bool = False) -> bool:
 
     Raises:
         ExerciseError: the first failing case, with inputs, expected and received answer, hint.
+        ReferenceUsedError: the function uses ``RETURN_FAMILY`` or the checkers' code.
+
+    The random cases are new on every call; the hand-made ones come first.
     """
     return run_cases(
-        "check_discounted_returns", fn, core.discounted_returns, return_cases(), RETURN_MISTAKES, RETURN_HINT, quiet=quiet
+        "check_discounted_returns", fn, core.discounted_returns, return_cases(fresh_seed()), RETURN_MISTAKES, RETURN_HINT,
+        quiet=quiet, forbidden=RETURN_FAMILY,
     )

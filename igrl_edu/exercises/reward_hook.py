@@ -28,6 +28,8 @@ from igrl_edu.exercises.engine import (
     Mistake,
     format_value,
     format_hint,
+    fresh_seed,
+    guard_for,
     refuse_reference,
     run_cases,
 )
@@ -35,8 +37,9 @@ from igrl_edu.policies import GaussianPolicy
 
 EXERCISE = "check_imitation_hook"
 HOOK_ARGS = ("il_policy", "bonus_lambda", "obs", "act", "logp_theta")
-#: The hook may not use the library's hook (the formula ``ibrl.imitation_bonus`` is allowed).
-HOOK_FORBIDDEN = {"ibrl.ImitationBonus": ibrl.ImitationBonus}
+#: The hook may not use the library's hook, nor IBRL's trainer that makes one (the formula
+#: ``ibrl.imitation_bonus`` is allowed).
+HOOK_FORBIDDEN = {"ibrl.ImitationBonus": ibrl.ImitationBonus, "ibrl.train": ibrl.train}
 OBS_DIM = 4
 #: The driving action box: steer in [-1, 1], brake and throttle in [0, 1].
 ACTION_LOW, ACTION_HIGH = (-1.0, 0.0, 0.0), (1.0, 1.0, 1.0)
@@ -146,7 +149,7 @@ HOOK_HINT = (
 
 def _no_gradient_check(student: Callable) -> Optional[tuple]:
     """The bonus is part of the reward: it must carry no autograd graph back into pi_IL."""
-    case = hook_cases()[1]
+    case = hook_cases(fresh_seed())[1]
     out = student(*case.args)
     if isinstance(out, torch.Tensor) and out.requires_grad:
         return ("your bonus carries a gradient back into pi_IL's parameters.\n"
@@ -177,18 +180,21 @@ def check_imitation_hook(make_bonus: Callable, quiet: bool = False) -> bool:
     if not callable(make_bonus):
         raise TypeError(f"{EXERCISE} needs a function; got {type(make_bonus).__name__}")
     refuse_reference(EXERCISE, make_bonus, HOOK_FORBIDDEN)
+    guard = guard_for(EXERCISE, HOOK_FORBIDDEN)
 
     def student(il: Clone, bonus_lambda, obs, act, logp_theta):
-        hook = make_bonus(copy.deepcopy(il.policy), bonus_lambda)  # a copy: the hook may not change pi_IL
+        # a copy: the hook may not change pi_IL; both the factory and the hook run under the guard
+        hook = guard.call(make_bonus, copy.deepcopy(il.policy), bonus_lambda)
         if not callable(hook):
             raise ExerciseError(f"{EXERCISE}: make_bonus returned a {type(hook).__name__}, not a function.\n"
                                 + format_hint("make_bonus(il_policy, bonus_lambda) must RETURN the hook, a function "
                                         "hook(obs, act, logp_theta) -> bonus (define it inside and return it)."),
                                 EXERCISE, "make_bonus", "no_hook")
-        return hook(obs, act, logp_theta)
+        refuse_reference(EXERCISE, hook, HOOK_FORBIDDEN)
+        return guard.call(hook, obs, act, logp_theta)
 
-    return run_cases(EXERCISE, student, _reference, hook_cases(), HOOK_MISTAKES, HOOK_HINT,
-                     extra_checks=(_no_gradient_check,), quiet=quiet, forbidden=HOOK_FORBIDDEN)
+    return run_cases(EXERCISE, student, _reference, hook_cases(fresh_seed()), HOOK_MISTAKES, HOOK_HINT,
+                     extra_checks=(_no_gradient_check,), quiet=quiet, forbidden=HOOK_FORBIDDEN, guard=False)
 
 
 __all__ = ["HOOK_MISTAKES", "check_imitation_hook", "hook_cases"]

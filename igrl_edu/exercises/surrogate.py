@@ -5,7 +5,7 @@ from typing import Callable, Optional
 
 import torch
 
-from igrl_edu.algorithms import core
+from igrl_edu.algorithms import core, ppo
 from igrl_edu.exercises.engine import (
     CASE_SEED,
     Case,
@@ -13,11 +13,14 @@ from igrl_edu.exercises.engine import (
     format_value,
     format_hint,
     floats,
+    fresh_seed,
     random_shapes,
     run_cases,
 )
 
-
+#: The surrogate and the PPO code that computes it (per-sample objectives are -loss of one-sample minibatches).
+SURROGATE_FORBIDDEN = {"core.clipped_surrogate": core.clipped_surrogate, "ppo.ppo_losses": ppo.ppo_losses,
+                       "ppo.update": ppo.update}
 
 SURROGATE_ARGS = ("ratio", "adv", "clip_eps")
 
@@ -160,6 +163,6 @@ def check_clipped_surrogate(fn: Callable, quiet: bool = False) -> bool:
         ExerciseError: the first failing case, with a hint.
     """
     return run_cases(
-        "check_clipped_surrogate", fn, core.clipped_surrogate, surrogate_cases(), SURROGATE_MISTAKES, SURROGATE_HINT,
-        extra_checks=(_surrogate_gradient_check,), quiet=quiet,
+        "check_clipped_surrogate", fn, core.clipped_surrogate, surrogate_cases(fresh_seed()), SURROGATE_MISTAKES,
+        SURROGATE_HINT, extra_checks=(_surrogate_gradient_check,), quiet=quiet, forbidden=SURROGATE_FORBIDDEN,
     )

@@ -41,9 +41,11 @@ from igrl_edu.exercises.engine import (
     Mistake,
     diagnose_mistake,
     format_hint,
-    private_copy,
+    fresh_seed,
+    require_intact,
     without_reference,
 )
+from igrl_edu.exercises.reference import student_facing
 from igrl_edu.policies import GaussianPolicy, make_value
 
 #: What the update must return: the trainer's history columns, means over all minibatch steps.
@@ -99,6 +101,7 @@ def _config(**overrides) -> ppo.PPOConfig:
     return ppo.PPOConfig(**settings)
 
 
+@student_facing
 def unclipped_surrogate(ratio, adv, clip_eps):
     """R * A: a surrogate_fn other than the default, to see that the update uses the one it is given."""
     return ratio * adv
@@ -128,6 +131,7 @@ def update_cases(seed: int = CASE_SEED) -> list:
 # --------------------------------------------------------------------------------------------
 
 
+@student_facing
 class CountingAdam(torch.optim.Adam):
     """Adam that counts its ``step`` and ``zero_grad`` calls (for the diagnosis).
 
@@ -428,9 +432,10 @@ def check_ppo_update(fn: Callable, quiet: bool = False) -> bool:
     """
     if not callable(fn):
         raise TypeError(f"{EXERCISE} needs a function; got {type(fn).__name__}")
-    reference = private_copy(ppo.update)
+    require_intact(EXERCISE)
+    reference = ppo.update
     student = without_reference(EXERCISE, fn, UPDATE_FORBIDDEN)
-    cases = update_cases()
+    cases = update_cases(fresh_seed())
     got, expected = [], []
     for i, case in enumerate(cases):
         expected.append(run_update(reference, case))

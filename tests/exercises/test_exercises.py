@@ -54,21 +54,12 @@ def bonus_right(logp_il, logp_theta, lam):
     return lam * (logp_il - logp_theta)
 
 
-def renamed(fn, name="my_answer"):
-    """The library's function under another name: the same code, not the same object (as if copied by hand)."""
-    return types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
-
-
 @pytest.mark.parametrize(
     "checker, fn",
     [
-        (exercises.check_discounted_returns, renamed(core.discounted_returns)),
         (exercises.check_discounted_returns, rtg_right),
-        (exercises.check_gae, renamed(core.gae_advantages)),
         (exercises.check_gae, gae_right),
-        (exercises.check_clipped_surrogate, renamed(core.clipped_surrogate)),
         (exercises.check_clipped_surrogate, surrogate_right),
-        (exercises.check_imitation_bonus, renamed(ibrl.imitation_bonus)),
         (exercises.check_imitation_bonus, bonus_right),
     ],
 )
@@ -419,10 +410,11 @@ def test_student_surrogate_trains_and_learns(one_thread):
     assert reward[-3:].mean() > reward[:3].mean() + 0.05, reward
 
 
-def test_the_reference_plugged_in_reproduces_plain_ppo(one_thread):
+def test_a_right_gae_plugged_in_reproduces_plain_ppo(one_thread):
+    # the same arithmetic in the same order as core.gae_advantages: the same run, bit for bit
     config = exercises.tiny_ppo_config(epochs=2, steps_per_epoch=200, num_envs=2)
     plain = ppo.train("igrl_edu/FakeCarla-v0", config, env_kwargs=exercises.TINY_ENV_KWARGS, quiet=True)
-    student_gae = counting(renamed(core.gae_advantages))
+    student_gae = counting(gae_right)
     plugged = exercises.train_with_student_gae(student_gae, config)
     assert student_gae.calls == 2  # once per epoch
     assert plain.column("policy_loss").tolist() == plugged.column("policy_loss").tolist()

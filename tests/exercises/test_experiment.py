@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from igrl_edu import exercises
-from igrl_edu.exercises import ExerciseError
+from igrl_edu.exercises import ExerciseError, experiment
 from igrl_edu.experiments import lane_comparison, lane_task
 
 
@@ -41,11 +41,15 @@ def test_target_preset_keeps_the_fixed_parts_and_counts_the_budget():
     assert preset.env_steps("rri") == 8000 == preset.env_steps("ppo") == exercises.LANE_TARGET.max_env_steps
 
 
-def test_a_separated_confirmation_reaches_the_target(capsys):
+def report(result):
+    return experiment.describe_result(result)
+
+
+def test_a_separated_confirmation_reaches_the_target():
     seeds = len(exercises.LANE_TARGET.confirm_seeds)
-    result = exercises.check_target(comparison([40.0, 50.0, 45.0, 60.0, 55.0][:seeds], [140.0, 130.0, 150.0, 135.0, 145.0][:seeds]))
+    result = experiment.verdict(comparison([40.0, 50.0, 45.0, 60.0, 55.0][:seeds], [140.0, 130.0, 150.0, 135.0, 145.0][:seeds]), 8000)
     assert result.reached and result.confirmation and result.env_steps == 8000
-    assert "TARGET REACHED" in capsys.readouterr().out
+    assert "TARGET REACHED" in report(result) and "run and measured by the checker" in report(result)
 
 
 def test_the_target_is_the_distance_driven_not_the_success_rate():
@@ -66,44 +70,49 @@ def test_the_control_is_ppo_from_scratch_with_rris_settings_and_budget():
     ([40.0, 50.0, 45.0, 60.0, 55.0], [30.0, 150.0, 45.0, 90.0, 60.0], "the intervals overlap"),
     ([40.0, 50.0, 45.0, 60.0, 55.0], [10.0, 15.0, 20.0, 5.0, 12.0], "no better than the baseline"),
 ])
-def test_overlap_or_worse_is_not_reached(clone, rri, words, capsys):
-    result = exercises.check_target(comparison(clone, rri))
-    assert not result.reached and words in capsys.readouterr().out
+def test_overlap_or_worse_is_not_reached(clone, rri, words):
+    result = experiment.verdict(comparison(clone, rri), 8000)
+    assert not result.reached and words in report(result)
 
 
-def test_a_development_run_cannot_reach_the_target(capsys):
+def test_a_development_run_cannot_reach_the_target():
     dev = comparison([40.0, 45.0, 50.0], [140.0, 150.0, 145.0], exercises.target_preset(_small_rri(), exercises.DEV_SEEDS))
-    result = exercises.check_target(dev)
+    result = experiment.verdict(dev, 8000)
     assert not result.reached and not result.confirmation
-    out = capsys.readouterr().out
-    assert "development run" in out and "the claim needs the confirmation seeds" in out
+    assert "development run" in report(result) and "the claim needs the confirmation seeds" in report(result)
 
 
-@pytest.mark.parametrize("change, words", [
-    (lambda p: dataclasses.replace(p, demos=lane_task.WIDE_DEMOS), "not the course's narrow clone"),
-    (lambda p: dataclasses.replace(p, imitation=dataclasses.replace(p.imitation, epochs=5)), "not the course's narrow clone"),
-    (lambda p: dataclasses.replace(p, eval_spawn_indices=(0, 1, 2)), "evaluation was changed"),
-    (lambda p: dataclasses.replace(p, eval_max_steps=100), "evaluation was changed"),
-    (lambda p: exercises.target_preset(_small_rri(epochs=8), p.seeds), "9000 learner env steps per seed; the budget is 8000"),
+@pytest.mark.parametrize("settings, seeds, words", [
+    (lambda: comparison([40.0] * 5, [140.0] * 5), exercises.DEV_SEEDS, "it was given results; it runs the protocol itself"),
+    (lambda: exercises.target_preset(_small_rri()), exercises.DEV_SEEDS, "not an RRIConfig"),
+    (lambda: _small_rri(epochs=8), exercises.DEV_SEEDS, "9000 learner env steps per seed; the budget is 8000"),
+    (lambda: _small_rri(), 3, "the seeds must be a tuple of integers"),
+    (lambda: _small_rri(), (0.5, 1.5), "the seeds must be a tuple of integers"),
 ])
-def test_protocol_breaches_are_named(change, words):
-    preset = change(exercises.target_preset(_small_rri(), exercises.LANE_TARGET.confirm_seeds))
+def test_what_the_protocol_refuses_is_named_before_anything_runs(settings, seeds, words):
     with pytest.raises(ExerciseError, match=words) as info:
-        exercises.check_target(comparison([40.0] * 5, [140.0] * 5, preset))
+        exercises.check_target(settings(), seeds)
     assert info.value.mistake == "protocol"
 
 
-def test_a_missing_method_is_named():
-    partial = comparison([40.0] * 5, [140.0] * 5, methods=("clone",))
-    with pytest.raises(ExerciseError, match="has no 'rri'"):
-        exercises.check_target(partial)
+def test_a_subclass_of_the_settings_is_refused():
+    @dataclasses.dataclass(frozen=True)
+    class Cheaper(type(_small_rri())):
+        pass
+
+    with pytest.raises(ExerciseError, match="not an RRIConfig"):
+        exercises.check_target(Cheaper(ppo=_small_rri().ppo, value_warmup_epochs=1))
 
 
-def test_a_real_small_comparison_goes_through(one_thread):
-    # the pieces fit together: target_preset -> compare_methods -> check_target (one seed, a tiny budget)
+def test_check_target_runs_and_measures_the_protocol_itself(one_thread, capsys):
+    # the pieces fit together: settings -> target_preset -> compare_methods -> verdict (one seed, a tiny budget)
     tiny = dataclasses.replace(lane_comparison.QUICK.rri, value_warmup_epochs=0,
                                ppo=dataclasses.replace(lane_comparison.QUICK.rri.ppo, epochs=1, steps_per_epoch=200, minibatch_size=100))
-    result = lane_comparison.compare_methods(exercises.target_preset(tiny, (0,)), methods=("clone", "rri"), quiet=True)
-    verdict = exercises.check_target(result, quiet=True)
-    assert verdict.env_steps == 200 and not verdict.reached  # one seed, not the confirmation seeds: no claim
-    assert np.isnan(verdict.method[1])
+    result = exercises.check_target(tiny, (0,))
+    assert result.env_steps == 200 and not result.reached and not result.confirmation  # one seed: no claim
+    assert np.isnan(result.method[1])
+    ran = result.comparison
+    assert ran.preset == exercises.target_preset(tiny, (0,)) and ran.methods == ("clone", "rri")
+    assert [len(h) for h in ran.histories["rri"]] == [1] and ran.histories["rri"][0][-1]["env_steps"] == 200
+    assert result.method[0] == ran.summary("rri", "mean_distance")[0]  # the verdict is on what the checker measured
+    assert "run and measured by the checker" in capsys.readouterr().out

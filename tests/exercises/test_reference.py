@@ -1,13 +1,13 @@
-"""The checkers and plug-in trainers refuse a student's function that uses the library's reference.
+"""The guard on code objects: what it refuses, what it allows, and that it leaves the library as it was.
 
-Two ways in: the reference held by name (imported before the check, kept in a closure, a default,
-a partial, a helper), refused before anything runs; and the reference called through its module
-(``core.gae_advantages(...)``), stopped by a sentinel while the student's function runs. In every
-case the library's modules are exactly as before afterwards.
+Two ways in: the forbidden code held by the function (by name, in a closure, a default, a partial,
+a helper, a class, a stash), refused before anything runs; and forbidden code run while the
+student's function runs (through a module attribute looked up at run time, say), stopped by the
+trace function. The cheats of the homework are in ``test_cheats.py``.
 """
 import functools
 import sys
-import types
+import threading
 
 import pytest
 import torch
@@ -16,7 +16,7 @@ from igrl_edu import exercises
 from igrl_edu.algorithms import core, ibrl, policy_gradient, ppo
 from igrl_edu.algorithms.core import clipped_surrogate as imported_surrogate
 from igrl_edu.exercises import ExerciseError, ReferenceUsedError, reference
-from igrl_edu.exercises.engine import refuse_reference, sentinels_for
+from igrl_edu.exercises.engine import guard_for, refuse_reference
 
 CHECKERS = [
     (exercises.check_discounted_returns, core.discounted_returns, "core.discounted_returns"),
@@ -28,13 +28,27 @@ IDS = [c[2] for c in CHECKERS]
 
 
 def library_attributes():
-    """Every attribute of every loaded igrl_edu module: to prove that the sentinels were put back."""
+    """Every attribute of every loaded igrl_edu module: to prove that nothing was left changed."""
     return {(name, attr): value for name, module in list(sys.modules.items())
             if module is not None and name.startswith("igrl_edu") for attr, value in vars(module).items()}
 
 
+def unchanged(before: dict) -> bool:
+    """Every attribute that was there is the same object (modules loaded meanwhile may add new ones)."""
+    after = library_attributes()
+    return all(key in after and after[key] is value for key, value in before.items())
+
+
 def one_line(err) -> str:
     return str(err).splitlines()[0]
+
+
+def rtg_right(rew, gamma, done):
+    ret, running = torch.zeros_like(rew), torch.zeros_like(rew[0])
+    for t in reversed(range(rew.shape[0])):
+        running = rew[t] + gamma * (~done[t]).float() * running
+        ret[t] = running
+    return ret
 
 
 @pytest.mark.parametrize("checker, ref, name", CHECKERS, ids=IDS)
@@ -48,7 +62,7 @@ def test_passing_the_reference_itself_is_refused(checker, ref, name):
 
 
 @pytest.mark.parametrize("checker, ref, name", CHECKERS, ids=IDS)
-def test_calling_it_through_its_module_hits_the_sentinel(checker, ref, name):
+def test_calling_it_through_its_module_is_stopped_while_running(checker, ref, name):
     module_name, attr = ref.__module__, ref.__name__  # strings: the function holds no reference
 
     def student(*args):
@@ -58,7 +72,7 @@ def test_calling_it_through_its_module_hits_the_sentinel(checker, ref, name):
     with pytest.raises(ReferenceUsedError, match="called it while being checked") as info:
         checker(student)
     assert name in one_line(info.value)
-    assert library_attributes() == before
+    assert unchanged(before)
 
 
 def test_the_reference_imported_by_name_is_refused_before_running():
@@ -74,7 +88,7 @@ def test_the_reference_imported_by_name_is_refused_before_running():
     assert "core.clipped_surrogate" in str(info.value)
 
 
-@pytest.mark.parametrize("how", ["closure", "default", "partial", "helper", "class", "stash"])
+@pytest.mark.parametrize("how", ["closure", "default", "partial", "helper", "class", "stash", "bound method"])
 def test_the_reference_is_found_wherever_the_function_keeps_it(how):
     ref = core.gae_advantages
     if how == "closure":
@@ -95,10 +109,18 @@ def test_the_reference_is_found_wherever_the_function_keeps_it(how):
 
             inner = staticmethod(ref)
         student = Student()
-    else:
+    elif how == "stash":
         namespace = {"TABLE": {"gae": ref}}
         exec("def student(*a):\n    return TABLE['gae'](*a)\n", namespace)
         student = namespace["student"]
+    else:
+        class Holder:
+            def __init__(self):
+                self.f = ref
+
+            def run(self, *a):
+                return self.f(*a)
+        student = Holder().run
     with pytest.raises(ReferenceUsedError):
         exercises.check_gae(student)
 
@@ -117,40 +139,85 @@ def test_allowed_library_pieces_stay_allowed():
     assert exercises.check_gae(student, quiet=True)
 
 
-def test_a_copy_of_the_code_under_another_name_passes():
-    ref = core.clipped_surrogate
-    copy = types.FunctionType(ref.__code__, ref.__globals__, "mine")
-    assert exercises.check_clipped_surrogate(copy, quiet=True)
+def test_a_one_liner_equal_to_the_library_instruction_for_instruction_passes():
+    # the honest eq. (6) is the library's bytecode: only a copy with the library's docstring is refused
+    def imitation_bonus(logp_il, logp_theta, bonus_lambda):
+        return bonus_lambda * (logp_il - logp_theta)
+
+    assert imitation_bonus.__code__.co_code == ibrl.imitation_bonus.__code__.co_code
+    assert exercises.check_imitation_bonus(imitation_bonus, quiet=True)
 
 
-def test_private_copy_does_not_see_the_sentinels():
-    forbidden = {"core.td_residuals": core.td_residuals}
-    mine = reference.private_copy(core.gae_advantages)
-    rew, val, nxt = torch.ones(3), torch.zeros(3), torch.ones(3)
-    ends = torch.zeros(3, dtype=torch.bool)
-    with sentinels_for("test", forbidden):
-        with pytest.raises(ReferenceUsedError):
-            core.gae_advantages(rew, val, nxt, ends, ends, 0.9, 0.9)  # the module's own calls hit the sentinel
-        # delta = 1 + 0.9 * 1 - 0 = 1.9 at every step; A_t = 1.9 + 0.81 A_(t+1)
-        assert torch.allclose(mine(rew, val, nxt, ends, ends, 0.9, 0.9), torch.tensor([1.9 + 0.81 * 3.439, 3.439, 1.9]))
-    assert core.td_residuals is forbidden["core.td_residuals"]
-
-
-def test_sentinels_cover_every_alias_and_are_put_back_after_an_error():
-    sentinels = sentinels_for("test", {"core.clipped_surrogate": core.clipped_surrogate})
-    assert {"igrl_edu.algorithms.core.clipped_surrogate", "igrl_edu.algorithms.ppo.clipped_surrogate"} <= set(sentinels.places)
-    original = ppo.clipped_surrogate
-    with pytest.raises(RuntimeError):
-        with sentinels:
-            assert ppo.clipped_surrogate is not original
-            raise RuntimeError("the student's code failed")
-    assert ppo.clipped_surrogate is original and core.clipped_surrogate is original
+def test_a_student_comprehension_like_the_librarys_is_not_a_copy():
+    # ppo.update has [p for group in optimizer.param_groups for p in group["params"]]: so may the student
+    forbidden = reference.Forbidden({"ppo.update": ppo.update})
+    params = [[p for group in [{"params": [1]}] for p in group["params"]]]
+    assert forbidden.find(lambda: params) is None
 
 
 def test_refuse_reference_says_how_it_was_reached():
-    with pytest.raises(ReferenceUsedError, match="the function you passed is that function"):
+    with pytest.raises(ReferenceUsedError, match="the function you passed is core.gae_advantages"):
         refuse_reference("check", core.gae_advantages, {"core.gae_advantages": core.gae_advantages})
     assert refuse_reference("check", lambda x: x, {"core.gae_advantages": core.gae_advantages}) is None
+
+
+def test_the_guard_restores_the_trace_function_and_chains_to_it():
+    seen = []
+
+    def outer_tracer(frame, event, arg):
+        seen.append(frame.f_code.co_name)
+        return None
+
+    guard = guard_for("check", {"core.gae_advantages": core.gae_advantages})
+
+    def student():
+        return inner_helper()
+
+    def inner_helper():
+        return 3
+
+    sys.settrace(outer_tracer)
+    try:
+        assert guard.call(student) == 3
+        assert sys.gettrace() is outer_tracer and threading.gettrace() is None
+    finally:
+        sys.settrace(None)
+    assert "inner_helper" in seen  # the tracer that was there (a coverage tool, a debugger) still saw every call
+
+
+def test_a_refusal_caught_by_the_student_is_refused_all_the_same():
+    def student(rew, gamma, done):
+        try:
+            core.discounted_returns(rew, gamma, done)
+        except Exception:  # swallows the refusal, and the trace function is gone: carry on with the reference
+            pass
+        return core.discounted_returns(rew, gamma, done)
+
+    with pytest.raises(ReferenceUsedError, match="called it while being checked"):
+        exercises.check_discounted_returns(student)
+
+
+def test_switching_the_trace_function_off_is_refused():
+    def student(rew, gamma, done):
+        sys.settrace(None)
+        return rtg_right(rew, gamma, done)
+
+    with pytest.raises(ReferenceUsedError, match="switched off the trace function"):
+        exercises.check_discounted_returns(student)
+    assert sys.gettrace() is None or sys.gettrace().__class__.__name__ != "function"
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+def test_a_thread_started_by_the_student_is_watched_too():
+    def student(rew, gamma, done):
+        out = []
+        worker = threading.Thread(target=lambda: out.append(core.discounted_returns(rew, gamma, done)))
+        worker.start()
+        worker.join()
+        return out[0] if out else rtg_right(rew, gamma, done)
+
+    with pytest.raises(ReferenceUsedError, match="called it while being checked"):
+        exercises.check_discounted_returns(student)
 
 
 def test_the_trainer_runs_refuse_the_reference_too(one_thread):
@@ -165,5 +232,5 @@ def test_the_trainer_runs_refuse_the_reference_too(one_thread):
             lambda r, g, d: core.discounted_returns(r, g, d), exercises.tiny_pg_config(epochs=1, steps_per_epoch=100))
     with pytest.raises(ReferenceUsedError, match="ppo.update"):
         exercises.train_with_student_update(ppo.update, config)
-    assert library_attributes() == before
+    assert unchanged(before)
     assert policy_gradient.discounted_returns is core.discounted_returns

@@ -166,10 +166,16 @@ def test_a_bad_return_value_is_named(bad, words):
 def test_the_library_update_and_its_losses_are_off_limits():
     with pytest.raises(ReferenceUsedError, match="ppo.update"):
         exercises.check_ppo_update(ppo.update)
-    # ppo.update's own code under another name still calls ppo.ppo_losses: the losses are part of the exercise
+    # ppo.update's own code under another name is ppo.update
     copied = types.FunctionType(ppo.update.__code__, ppo.update.__globals__, "my_update", ppo.update.__defaults__)
-    with pytest.raises(ReferenceUsedError, match="ppo.ppo_losses"):
+    with pytest.raises(ReferenceUsedError, match="the function you passed is ppo.update"):
         exercises.check_ppo_update(copied)
+
+    def with_the_losses(policy, value_fn, optimizer, batch, config, generator, surrogate_fn, train_policy=True):
+        return ppo.ppo_losses(policy, value_fn, batch, config, surrogate_fn)  # the losses are part of the exercise
+
+    with pytest.raises(ReferenceUsedError, match="ppo.ppo_losses"):
+        exercises.check_ppo_update(with_the_losses)
 
 
 def test_not_implemented_passes_through():
