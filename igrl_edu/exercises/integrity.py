@@ -10,7 +10,7 @@ compares it with itself, swap a function's ``__code__``, loosen a tolerance, or 
 - every function and class a module's file defines (compiled from the file on disk) is its
   attribute of that name, with the code that the file compiles to, methods included; a name
   the file imports from another ``igrl_edu`` module (the package's re-exports) is that module's
-  object;
+  object; a constant the file assigns a literal (a tolerance, a seed) has that value;
 - the comparisons the checkers rest on still tell 0 from 1 (``torch.allclose``,
   ``torch.isclose``, ``torch.equal``, ``math.isclose``).
 
@@ -34,7 +34,7 @@ from typing import Dict, List, Optional, Tuple
 
 import torch
 
-from igrl_edu.exercises.reference import fingerprint, nested_codes
+from igrl_edu.exercises.codes import fingerprint, nested_codes
 
 #: At most this many changes are named in a refusal.
 MAX_NAMED = 5
@@ -95,9 +95,26 @@ def take_snapshot() -> None:
             _record(name, module)
 
 
+def _literals(node: ast.Assign) -> Dict[str, object]:
+    """``NAME = literal`` and ``A, B = literal, literal`` at the top of a file: the constants it defines."""
+    out = {}
+    pairs = [(node.targets[0], node.value)] if len(node.targets) == 1 else []
+    if pairs and isinstance(pairs[0][0], ast.Tuple) and isinstance(pairs[0][1], ast.Tuple) and \
+            len(pairs[0][0].elts) == len(pairs[0][1].elts):
+        pairs = list(zip(pairs[0][0].elts, pairs[0][1].elts))
+    for target, value in pairs:
+        if isinstance(target, ast.Name):
+            try:
+                out[target.id] = ast.literal_eval(value)
+            except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+                pass
+    return out
+
+
 @functools.lru_cache(maxsize=None)
-def _from_disk(path: str) -> Tuple[Dict[str, tuple], Dict[str, Tuple[str, str]], frozenset]:
-    """(qualname -> fingerprint of every function in the file, re-exports name -> (module, name), top-level names)."""
+def _from_disk(path: str) -> Tuple[Dict[str, tuple], Dict[str, Tuple[str, str]], frozenset, Dict[str, object]]:
+    """(qualname -> fingerprint of every function in the file, re-exports name -> (module, name), top-level
+    names, the literal constants it assigns)."""
     with open(path, encoding="utf-8") as f:
         source = f.read()
     module_code = compile(source, path, "exec")
@@ -105,14 +122,26 @@ def _from_disk(path: str) -> Tuple[Dict[str, tuple], Dict[str, Tuple[str, str]],
     for code in nested_codes(module_code):
         if code is not module_code:
             codes.setdefault(code.co_qualname, fingerprint(code))
-    imports, defined = {}, set()
+    imports, defined, constants = {}, set(), {}
     for node in ast.parse(source).body:
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 and node.module.startswith("igrl_edu"):
             for alias in node.names:
                 imports[alias.asname or alias.name] = (node.module, alias.name)
         elif isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
             defined.add(node.name)
-    return codes, imports, frozenset(defined)
+            constants = {k: v for k, v in constants.items() if k != node.name}
+        elif isinstance(node, ast.Assign):
+            assigned = _literals(node)
+            names = {t.id for t in ast.walk(node) if isinstance(t, ast.Name) and isinstance(t.ctx, ast.Store)}
+            constants = {k: v for k, v in constants.items() if k not in names}  # the last assignment counts
+            constants.update(assigned)
+    return codes, imports, frozenset(defined), constants
+
+
+def _same_constant(now, written) -> bool:
+    if isinstance(written, (tuple, list)) and isinstance(now, (tuple, list)):
+        return len(now) == len(written) and all(_same_constant(a, b) for a, b in zip(now, written))
+    return type(now) is type(written) and (now == written or now != now and written != written)
 
 
 def _canary() -> Optional[str]:
@@ -148,7 +177,7 @@ def library_changes() -> List[str]:
     for name, module in modules:
         path = module.__file__
         try:
-            codes, imports, defined = _from_disk(path)
+            codes, imports, defined, constants = _from_disk(path)
         except (OSError, SyntaxError):
             problems.append(f"{name}: its file {os.path.basename(path)} cannot be read")
             continue
@@ -157,6 +186,9 @@ def library_changes() -> List[str]:
             value = current.get(attr)
             if value is None or getattr(value, "__module__", None) != name:
                 problems.append(f"{name}.{attr} is not the function or class its file defines")
+        for attr, value in constants.items():
+            if attr in current and not _same_constant(current[attr], value):
+                problems.append(f"{name}.{attr} is {current[attr]!r}, its file says {value!r}")
         for attr, (source, source_attr) in imports.items():
             origin = sys.modules.get(source)
             if origin is not None and hasattr(origin, source_attr) and current.get(attr) is not getattr(origin, source_attr):
