@@ -4,6 +4,7 @@ Every test builds the cheat the way a student would and asserts the message that
 passed the checkers before the guard worked on code objects (the guard's design is in
 ``igrl_edu/exercises/reference.py``; what a pass proves and does not prove is in the grading notes).
 """
+import dataclasses
 import inspect
 import textwrap
 import types
@@ -303,15 +304,31 @@ class Scores:
         return self.metrics[name]
 
 
-def test_a_relabelled_comparison_is_refused_check_target_runs_the_protocol_itself():
-    # a 23,000-step run (lesson 05's preset) presented as the 8,000-step preset, the clone's distances set to 0
-    relabelled = lane_comparison.LaneComparison(
-        exercises.target_preset(lane_comparison.QUICK.rri, exercises.LANE_TARGET.confirm_seeds), ("clone", "rri"),
-        {"clone": [Scores(success_rate=0.0, mean_distance=0.0, reward_per_step=0.0)] * 5,
-         "rri": [Scores(success_rate=1.0, mean_distance=d, reward_per_step=0.9) for d in (150, 152, 149, 151, 150)]},
+def lane_results(preset, clone_distances, rri_distances):
+    return lane_comparison.LaneComparison(
+        preset, ("clone", "rri"),
+        {"clone": [Scores(success_rate=0.0, mean_distance=d, reward_per_step=0.0) for d in clone_distances],
+         "rri": [Scores(success_rate=1.0, mean_distance=d, reward_per_step=0.9) for d in rri_distances]},
         {}, {}, Scores(mean_distance=159.0))
+
+
+def test_a_23000_step_run_relabelled_as_the_8000_step_preset_is_refused():
+    # lesson 05's RRI (3 + 20 epochs) under the label of the homework's preset, its own distances kept
+    relabelled = lane_results(exercises.target_preset(lane_comparison.QUICK.rri, exercises.LANE_TARGET.confirm_seeds),
+                              [40.0, 50.0, 45.0, 60.0, 55.0], [150.0, 152.0, 149.0, 151.0, 150.0])
+    assert relabelled.preset.env_steps("rri") == 23000  # what the label hides
     with pytest.raises(ExerciseError, match="it was given results; it runs the protocol itself") as info:
-        exercises.check_target(relabelled)
+        exercises.check_target(relabelled, exercises.LANE_TARGET.confirm_seeds)
+    assert info.value.mistake == "protocol"
+
+
+def test_a_comparison_with_the_clones_distances_set_to_0_is_refused():
+    small = dataclasses.replace(lane_comparison.QUICK.rri, value_warmup_epochs=1,
+                                ppo=dataclasses.replace(lane_comparison.QUICK.rri.ppo, epochs=7))
+    doctored = lane_results(exercises.target_preset(small, exercises.LANE_TARGET.confirm_seeds), [0.0] * 5,
+                            [60.0, 45.0, 70.0, 52.0, 66.0])
+    with pytest.raises(ExerciseError, match="it was given results; it runs the protocol itself") as info:
+        exercises.check_target(doctored, exercises.LANE_TARGET.confirm_seeds)
     assert info.value.mistake == "protocol"
 
 
