@@ -15,14 +15,17 @@ Three halves:
   ``reward_hook``         ``check_imitation_hook``      the reward hook that turns PPO into IBRL
   ``dagger_loop``         ``check_dagger_loop``         DAgger's loop from the library's pieces
   ``experiment``          ``check_target``              an experiment that must reach a target
+  ``algorithm2``          ``check_policy_gradient``     Algorithm 2 with a baseline, end to end, on the lane task
   ======================  ============================  ==============================================
 
   Each calls the student's function on hand-made and random cases, compares it with the
   library's reference and either prints ``✓ ... passed N cases`` or raises an ``ExerciseError``
   naming the failing case, its inputs, expected and received answers and a HINT that
-  recognises common mistakes. A function that is, holds or calls the reference itself is
-  refused with a ``ReferenceUsedError`` (``reference``: found by name before the check,
-  stopped by a sentinel while it runs; the checker compares with a private copy).
+  recognises common mistakes. A function that is, holds, calls or runs a copy of the
+  reference (or of the library functions that compute the same answer, or of the checkers'
+  own code) is refused with a ``ReferenceUsedError`` (``reference``: found before the check,
+  and stopped by a trace function that sees every frame while it runs); the library in memory
+  is checked against its files first (``integrity``), and ``grading`` grades a notebook.
 - ``plug``: ``train_*`` helpers run the library's real trainer with the student's function
   passed in as an argument (the trainers take it), on a tiny Fake CARLA task that trains in
   seconds; the same refusal applies there.
@@ -44,6 +47,7 @@ The homework notebooks are in ``notebooks/homework``; their solutions and gradin
 instructors, in ``instructors/`` (``instructors/solutions``), outside the folder students open.
 """
 from igrl_edu.exercises.advantages import check_gae
+from igrl_edu.exercises.algorithm2 import LANE_PG, PG_TARGET, PGTarget, check_policy_gradient, lane_pg_task
 from igrl_edu.exercises.bonus import check_imitation_bonus
 from igrl_edu.exercises.dagger_loop import check_dagger_loop, geometric_beta, indicator_beta
 from igrl_edu.exercises.engine import Case, ExerciseError, Mistake, ReferenceUsedError, run_cases
@@ -75,7 +79,10 @@ take_snapshot()  # the library as imported: what every check compares the librar
 __all__ = [
     "Case",
     "DEV_SEEDS",
+    "LANE_PG",
     "LANE_TARGET",
+    "PGTarget",
+    "PG_TARGET",
     "LibraryChangedError",
     "Target",
     "ExerciseError",
@@ -89,6 +96,7 @@ __all__ = [
     "check_gae",
     "check_imitation_bonus",
     "check_imitation_hook",
+    "check_policy_gradient",
     "check_ppo_update",
     "check_target",
     "control_preset",
@@ -96,6 +104,7 @@ __all__ = [
     "guarded",
     "guarded_update",
     "indicator_beta",
+    "lane_pg_task",
     "library_changes",
     "run_cases",
     "target_preset",

@@ -342,8 +342,10 @@ class Guard:
     Args:
         forbidden: what may not run.
         on_violation: ``Violation -> exception`` to raise (the checker's one-line message).
-        counted: code object -> counter name: frames of these codes are counted (``counts``),
-            e.g. an environment's ``step`` to hold a training loop to its budget.
+        counted: code object -> counter name, or (counter name, ``weight(frame) -> int``): frames
+            of these codes are counted (``counts``), each by its weight (1 without one), e.g. an
+            environment's ``step`` to hold a training loop to its budget (a vector env's step
+            weighs its number of cars).
         limits: counter name -> the most frames allowed; one more is a violation.
 
     ``guard.call(fn, *args, **kwargs)`` returns what ``fn`` returns. Nesting is allowed (the
@@ -353,10 +355,11 @@ class Guard:
     def __init__(self, forbidden: Forbidden, on_violation: Callable[[Violation], Exception],
                  counted: Optional[dict] = None, limits: Optional[dict] = None):
         self.forbidden, self.on_violation = forbidden, on_violation
-        self._counted = {id(code): name for code, name in (counted or {}).items()}
+        self._counted = {id(code): entry if isinstance(entry, tuple) else (entry, None)
+                         for code, entry in (counted or {}).items()}
         self._counted_codes = list((counted or {}).keys())
         self.limits = dict(limits or {})
-        self.counts = {name: 0 for name in self._counted.values()}
+        self.counts = {name: 0 for name, _ in self._counted.values()}
         self._verdicts: Dict[int, object] = {}
         self._seen_codes: list = []  # keeps every code whose id is a key of _verdicts alive
 
@@ -388,8 +391,8 @@ class Guard:
                     violation.append(Violation(kind, verdict[0], code.co_qualname))
                     raise violation[-1]
             if key in counted:
-                name = counted[key]
-                counts[name] += 1
+                name, weight = counted[key]
+                counts[name] += 1 if weight is None else int(weight(frame))
                 if name in limits and counts[name] > limits[name]:
                     violation.append(Violation("limit", name, str(limits[name])))
                     raise violation[-1]

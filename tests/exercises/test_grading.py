@@ -50,3 +50,19 @@ def test_a_clean_notebook_is_graded_by_the_checkers_themselves(tmp_path):
 def test_only_homework_notebooks_are_graded():
     with pytest.raises(ValueError, match="not a homework notebook"):
         grading.homework_of("notebooks/01_mdp.ipynb")
+
+
+def test_every_homework_notebook_is_known_to_the_harness():
+    import pathlib
+
+    from igrl_edu import exercises
+
+    root = pathlib.Path(__file__).resolve().parents[2]
+    notebooks = sorted((root / "notebooks" / "homework").glob("hw*.ipynb"))
+    assert notebooks
+    for path in notebooks:
+        key = grading.homework_of(str(path))
+        source = "\n".join(c.source for c in nbformat.read(str(path), as_version=4).cells if c.cell_type == "code")
+        for name, checker, _ in grading.HOMEWORK[key]:
+            assert callable(getattr(exercises, checker)), checker
+            assert f"def {name}(" in source or f"{name} = " in source, (path.name, name)
