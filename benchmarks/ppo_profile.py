@@ -4,6 +4,7 @@
     python benchmarks/ppo_profile.py --env pixels-quick    # the from-pixels quick preset's PPO (8 cars, small CNN)
     python benchmarks/ppo_profile.py --env Pendulum-v1 --epochs 3
     python benchmarks/ppo_profile.py --env pixels-quick --against ../old-checkout --pairs 5
+    python benchmarks/ppo_profile.py --env pixels-quick --cpu     # the parts in CPU time
 
 ``--against DIR`` times the untimed training call of this checkout and of the package in DIR
 (another checkout, before a change) in alternating subprocesses, ``--pairs`` times, and prints
@@ -31,7 +32,11 @@ The same script profiles older versions of the package (run it with ``PYTHONPATH
 their checkout): a timed function that a version does not have is skipped.
 
 Everything runs in one process with ``torch.set_num_threads(1)``; the numbers are one run's,
-on a machine that may be shared: compare parts within a table, not tables across runs.
+on a machine that may be shared: compare parts within a table, not tables across runs. With
+``--cpu`` the timers read this thread's CPU time (``time.thread_time``: torch computes in the
+calling thread with one torch thread) instead of the wall clock, which other load on the
+machine disturbs much less (it still slows the caches): two versions' tables taken one after
+the other can then be compared part by part.
 """
 from __future__ import annotations
 
@@ -139,7 +144,8 @@ ROWS = {
 class Profile:
     """Exclusive time per (phase, part) of the wrapped functions."""
 
-    def __init__(self):
+    def __init__(self, clock=time.perf_counter):
+        self.clock = clock  # wall (perf_counter) or this thread's CPU time (thread_time)
         self.stack = []  # [start, time spent in timed callees]
         self.totals = {}
         self.phase = "other"
@@ -152,12 +158,12 @@ class Profile:
             if phase is not None:
                 prof.phase = phase
             part = parts
-            prof.stack.append([time.perf_counter(), 0.0])
+            prof.stack.append([prof.clock(), 0.0])
             try:
                 return fn(*args, **kwargs)
             finally:
                 start, inner = prof.stack.pop()
-                spent = time.perf_counter() - start
+                spent = prof.clock() - start
                 key = (prof.phase, part)
                 prof.totals[key] = prof.totals.get(key, 0.0) + spent - inner
                 if prof.stack:
@@ -200,9 +206,13 @@ def run_for(name: str, epochs: int):
         config = dataclasses.replace(pixels.ppo_config(preset, 0, "cpu"), epochs=epochs)
         return (lambda: pixels.training_env(preset, config.num_envs)), config, None
     sys.path.insert(0, HERE)
-    from ppo_vs_sb3 import SETTINGS
+    # ppo_vs_sb3's settings, from the copy in learning_curves.py, which imports in older checkouts too
+    from learning_curves import CARWORLD, PENDULUM
+    from igrl_edu.algorithms.config import NetworkConfig
 
-    return name, ppo.PPOConfig(**{**SETTINGS[name], "epochs": epochs}), None
+    settings = {"igrl_edu/CarWorld-v0": CARWORLD,
+                "Pendulum-v1": {**PENDULUM, "network": NetworkConfig(hidden=(64, 64), init_log_std=0.0)}}
+    return name, ppo.PPOConfig(**{**settings[name], "epochs": epochs}), None
 
 
 def plain_run(name: str, epochs: int) -> dict:
@@ -243,24 +253,25 @@ def against(name: str, epochs: int, other: str, pairs: int) -> None:
         print(f"\nthis / other, {key}: median {statistics.median(ratios):.3f} (pairs {min(ratios):.3f}-{max(ratios):.3f})")
 
 
-def profile(name: str, epochs: int) -> None:
+def profile(name: str, epochs: int, clock=time.perf_counter) -> None:
     env, config, env_kwargs = run_for(name, epochs)
     make = env if callable(env) else (lambda: env)
     steps = config.epochs * config.steps_per_epoch
     ppo.train(make(), dataclasses.replace(config, epochs=1), env_kwargs=env_kwargs, quiet=True)  # warm-up
-    start = time.perf_counter()
+    start = clock()
     ppo.train(make(), config, env_kwargs=env_kwargs, quiet=True)
-    plain = time.perf_counter() - start
-    prof = Profile()
+    plain = clock() - start
+    prof = Profile(clock)
     venv = make()
     with prof.installed() as update_fn:
-        start = time.perf_counter()
+        start = clock()
         ppo.train(venv, config, env_kwargs=env_kwargs, quiet=True, update_fn=update_fn)
-        timed = time.perf_counter() - start
+        timed = clock() - start
     print(f"\n### {name}: {epochs} epochs x {config.steps_per_epoch} steps, {config.num_envs} envs "
           f"({config.update_epochs} x {config.steps_per_epoch // config.minibatch_size} minibatches of "
           f"{config.minibatch_size} per epoch); load average {os.getloadavg()[0]:.2f}\n")
-    print(f"untimed: {1e6 * plain / steps:.0f} us/env step; timed: {1e6 * timed / steps:.0f} us/env step\n")
+    kind = "wall" if clock is time.perf_counter else "CPU"
+    print(f"{kind} time; untimed: {1e6 * plain / steps:.0f} us/env step; timed: {1e6 * timed / steps:.0f} us/env step\n")
     print("| phase | part | us per env step | share |")
     print("|---|---|---|---|")
     accounted = 0.0
@@ -283,6 +294,7 @@ def main(argv=None) -> int:
                    help="epochs per run (default: 10 CarWorld, 3 Pendulum, 5 Fake CARLA, 3 pixels)")
     p.add_argument("--against", metavar="DIR", help="time this checkout against the package in DIR (untimed calls)")
     p.add_argument("--pairs", type=int, default=3, help="alternating pairs for --against")
+    p.add_argument("--cpu", action="store_true", help="time the parts in this thread's CPU time, not wall time")
     p.add_argument("--plain", action="store_true", help=argparse.SUPPRESS)  # one untimed call, as JSON
     args = p.parse_args(argv)
     torch.set_num_threads(1)
@@ -298,7 +310,7 @@ def main(argv=None) -> int:
     print(f"command: python {' '.join(sys.argv)}; torch {torch.__version__}, threads {torch.get_num_threads()}; "
           f"igrl_edu from {os.path.dirname(igrl_edu.__file__)}")
     for env_id in args.env:
-        profile(env_id, args.epochs or DEFAULT_EPOCHS[env_id])
+        profile(env_id, args.epochs or DEFAULT_EPOCHS[env_id], time.thread_time if args.cpu else time.perf_counter)
     return 0
 
 
