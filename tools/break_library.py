@@ -173,6 +173,27 @@ MUTATIONS = {
         "igrl_edu/algorithms/runner.py", "runner.run(PolicyActor(policy, deterministic=deterministic), recorder",
         "runner.run(PolicyActor(policy, deterministic=False), recorder",
         "evaluate_policy samples actions when asked for the mean action"),
+    # the headline claims of lessons 01-04 and 06-08, one mutation aimed at each
+    "lane-task-never-ends": Mutation("igrl_edu/envs/car_world.py", "terminated = not on_road", "terminated = False",
+                                     "a lane task whose episodes do not end off the road"),
+    "snapshot-drops-velocity": Mutation("igrl_edu/envs/car_physics.py", "self.body.velocity = (float(vx), float(vy))",
+                                        "self.body.velocity = (0.0, 0.0)",
+                                        "a car snapshot that restores the pose but not the velocity"),
+    "std-fit-on-training-pairs": Mutation("igrl_edu/algorithms/imitation.py",
+                                          "fit_obs, fit_act = (val_obs, val_act) if n_val else (obs, act)",
+                                          "fit_obs, fit_act = obs, act",
+                                          "the clone's sigma fitted on its training pairs, not the held-out ones"),
+    "baseline-skips-present-reward": Mutation("igrl_edu/algorithms/policy_gradient.py",
+                                              'return rtg - roll.val if psi == "baseline" else rtg',
+                                              'return rtg - roll.rew - roll.val if psi == "baseline" else rtg',
+                                              "a baseline Psi_t that leaves out r_t (the reward-to-go from t + 1)"),
+    "ppo-policy-never-trained": Mutation("igrl_edu/algorithms/ppo.py",
+                                         'loss = out["loss"] if train_policy else config.vf_coef * out["value_loss"]',
+                                         'loss = config.vf_coef * out["value_loss"]',
+                                         "PPO whose updates train the critic only: the policy stays as initialised"),
+    "throttle-not-clipped": Mutation("igrl_edu/envs/car_world_vector.py", "_LOW = ACTION_LOW.astype(np.float64)",
+                                     "_LOW = np.array([-1.0, 0.0, -np.inf])",
+                                     "a car world that lets throttles below 0 through unclipped (eq. 8 then charges them)"),
 }
 
 
