@@ -250,7 +250,7 @@ def train(
         optimizer = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay, foreach=True)
     else:
         optimizer = torch.optim.SGD(params, lr=config.lr, weight_decay=config.weight_decay)
-    result = TrainResult(policy=policy, config=config)
+    result = TrainResult(policy=policy, config=config, held_out=val_idx)
     start = time.perf_counter()
 
     with keep_on_interrupt(result, stage="cloning"):

@@ -37,6 +37,8 @@ class TrainResult:
             "value_warmup", "rl"; None for an uninterrupted run).
         checkpoint: for trainers that can be resumed (PPO, RRI, IBRL), the snapshot after the
             last finished epoch (``igrl_edu.algorithms.checkpoint``); pass it as ``resume``.
+        held_out: for cloning, the indices of the demonstrations held out of training (the
+            validation loss and the fit of sigma read them); None elsewhere.
     """
 
     policy: GaussianPolicy
@@ -46,6 +48,7 @@ class TrainResult:
     interrupted: bool = False
     stage: Optional[str] = None
     checkpoint: Optional[dict] = field(default=None, repr=False)
+    held_out: Optional[torch.Tensor] = field(default=None, repr=False)
 
     def column(self, key: str) -> np.ndarray:
         """One history field over epochs, as an array (e.g. ``result.column("reward_per_step")``)."""

@@ -46,6 +46,20 @@ def test_clone_learns_the_clipped_expert_mean_and_fits_a_std(tiny_env):
     assert np.allclose(result.policy.std.detach().numpy(), clipped_std, atol=0.04)
 
 
+def test_sigma_is_the_rms_residual_of_the_held_out_pairs(tiny_env):
+    demos = imitation.collect_demonstrations(tiny_env, GaussianExpert(seed=2), 500, seed=2)
+    result = imitation.train(demos, imitation.ImitationConfig(epochs=3, seed=2, network=mlp(32, 32)), quiet=True)
+    held = result.held_out
+    assert held.shape == (50,) and len(set(held.tolist())) == 50  # val_fraction 0.1 of 500, no repeats
+    policy = result.policy
+    with torch.no_grad():
+        residual = demos.act - policy(policy.normalize(demos.obs))
+    mask = torch.zeros(len(demos), dtype=torch.bool)
+    mask[held] = True
+    assert torch.allclose(policy.std, residual[mask].pow(2).mean(0).sqrt(), rtol=1e-5)
+    assert not torch.allclose(policy.std, residual[~mask].pow(2).mean(0).sqrt(), rtol=1e-3)  # not the training pairs'
+
+
 def test_fixed_std(tiny_env):
     demos = imitation.collect_demonstrations(tiny_env, GaussianExpert(), 200)
     result = imitation.train(demos, imitation.ImitationConfig(epochs=1, std=0.1, network=mlp(64, 64, 64)), quiet=True)
