@@ -194,6 +194,8 @@ MUTATIONS = {
     "throttle-not-clipped": Mutation("igrl_edu/envs/car_world_vector.py", "_LOW = ACTION_LOW.astype(np.float64)",
                                      "_LOW = np.array([-1.0, 0.0, -np.inf])",
                                      "a car world that lets throttles below 0 through unclipped (eq. 8 then charges them)"),
+    "clip-grad-always-global": Mutation("igrl_edu/algorithms/ppo.py", 'if mode == "global":', "if True:",
+                                        "PPO that clips one global norm over policy and value whatever clip_grad says"),
 }
 
 
