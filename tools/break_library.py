@@ -26,7 +26,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 @dataclass(frozen=True)
 class Mutation:
-    file: str  # relative to the repository root
+    file: str  # relative to the repository root; several files: separated by "|", one per snippet
     old: str  # the exact snippet to replace (must occur once); several: separated by "\n---\n"
     new: str  # the replacement(s), in the same order
     what: str  # the slip it imitates
@@ -191,9 +191,12 @@ MUTATIONS = {
                                          'loss = out["loss"] if train_policy else config.vf_coef * out["value_loss"]',
                                          'loss = config.vf_coef * out["value_loss"]',
                                          "PPO whose updates train the critic only: the policy stays as initialised"),
-    "throttle-not-clipped": Mutation("igrl_edu/envs/car_world_vector.py", "_LOW = ACTION_LOW.astype(np.float64)",
+    "throttle-not-clipped": Mutation("igrl_edu/policies/gaussian.py|igrl_edu/envs/car_world_vector.py",
+                                     "return torch.clamp(act, self.action_low, self.action_high)\n---\n"
+                                     "_LOW = ACTION_LOW.astype(np.float64)",
+                                     "return torch.clamp(act, self.action_low - torch.tensor([0.0, 0.0, 1.0]), self.action_high)\n---\n"
                                      "_LOW = np.array([-1.0, 0.0, -np.inf])",
-                                     "a car world that lets throttles below 0 through unclipped (eq. 8 then charges them)"),
+                                     "throttles below 0 sent to the car world unclipped (eq. 8 then charges them)"),
     "clip-grad-always-global": Mutation("igrl_edu/algorithms/ppo.py", 'if mode == "global":', "if True:",
                                         "PPO that clips one global norm over policy and value whatever clip_grad says"),
 }
@@ -226,14 +229,16 @@ def run_notebook(notebook: str, package_dir: str, timeout: int) -> tuple:
 def try_mutation(notebook: str, mutation: Mutation, timeout: int) -> tuple:
     with tempfile.TemporaryDirectory() as tmp:
         shutil.copytree(os.path.join(ROOT, "igrl_edu"), os.path.join(tmp, "igrl_edu"))
-        target = os.path.join(tmp, mutation.file)
-        text = open(target).read()
-        for old, new in zip(mutation.old.split("\n---\n"), mutation.new.split("\n---\n")):
+        olds, news = mutation.old.split("\n---\n"), mutation.new.split("\n---\n")
+        files = mutation.file.split("|")
+        files = files * len(olds) if len(files) == 1 else files
+        for file, old, new in zip(files, olds, news):
+            target = os.path.join(tmp, file)
+            text = open(target).read()
             if text.count(old) != 1:
-                raise SystemExit(f"{mutation.file}: the snippet occurs {text.count(old)} times, expected once: {old!r}")
-            text = text.replace(old, new)
-        with open(target, "w") as f:
-            f.write(text)
+                raise SystemExit(f"{file}: the snippet occurs {text.count(old)} times, expected once: {old!r}")
+            with open(target, "w") as f:
+                f.write(text.replace(old, new))
         return run_notebook(notebook, tmp, timeout)
 
 
