@@ -26,7 +26,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 @dataclass(frozen=True)
 class Mutation:
-    file: str  # relative to the repository root
+    file: str  # relative to the repository root; several files: separated by "|", one per snippet
     old: str  # the exact snippet to replace (must occur once); several: separated by "\n---\n"
     new: str  # the replacement(s), in the same order
     what: str  # the slip it imitates
@@ -173,6 +173,32 @@ MUTATIONS = {
         "igrl_edu/algorithms/runner.py", "runner.run(PolicyActor(policy, deterministic=deterministic), recorder",
         "runner.run(PolicyActor(policy, deterministic=False), recorder",
         "evaluate_policy samples actions when asked for the mean action"),
+    # the headline claims of lessons 01-04 and 06-08, one mutation aimed at each
+    "lane-task-never-ends": Mutation("igrl_edu/envs/car_world.py", "terminated = not on_road", "terminated = False",
+                                     "a lane task whose episodes do not end off the road"),
+    "snapshot-drops-velocity": Mutation("igrl_edu/envs/car_physics.py", "self.body.velocity = (float(vx), float(vy))",
+                                        "self.body.velocity = (0.0, 0.0)",
+                                        "a car snapshot that restores the pose but not the velocity"),
+    "std-fit-on-training-pairs": Mutation("igrl_edu/algorithms/imitation.py",
+                                          "fit_obs, fit_act = (val_obs, val_act) if n_val else (obs, act)",
+                                          "fit_obs, fit_act = obs, act",
+                                          "the clone's sigma fitted on its training pairs, not the held-out ones"),
+    "baseline-skips-present-reward": Mutation("igrl_edu/algorithms/policy_gradient.py",
+                                              'return rtg - roll.val if psi == "baseline" else rtg',
+                                              'return rtg - roll.rew - roll.val if psi == "baseline" else rtg',
+                                              "a baseline Psi_t that leaves out r_t (the reward-to-go from t + 1)"),
+    "ppo-policy-never-trained": Mutation("igrl_edu/algorithms/ppo.py",
+                                         'loss = out["loss"] if train_policy else config.vf_coef * out["value_loss"]',
+                                         'loss = config.vf_coef * out["value_loss"]',
+                                         "PPO whose updates train the critic only: the policy stays as initialised"),
+    "throttle-not-clipped": Mutation("igrl_edu/policies/gaussian.py|igrl_edu/envs/car_world_vector.py",
+                                     "return torch.clamp(act, self.action_low, self.action_high)\n---\n"
+                                     "_LOW = ACTION_LOW.astype(np.float64)",
+                                     "return torch.clamp(act, self.action_low - torch.tensor([0.0, 0.0, 1.0]), self.action_high)\n---\n"
+                                     "_LOW = np.array([-1.0, 0.0, -np.inf])",
+                                     "throttles below 0 sent to the car world unclipped (eq. 8 then charges them)"),
+    "clip-grad-always-global": Mutation("igrl_edu/algorithms/ppo.py", 'if mode == "global":', "if True:",
+                                        "PPO that clips one global norm over policy and value whatever clip_grad says"),
 }
 
 
@@ -203,14 +229,16 @@ def run_notebook(notebook: str, package_dir: str, timeout: int) -> tuple:
 def try_mutation(notebook: str, mutation: Mutation, timeout: int) -> tuple:
     with tempfile.TemporaryDirectory() as tmp:
         shutil.copytree(os.path.join(ROOT, "igrl_edu"), os.path.join(tmp, "igrl_edu"))
-        target = os.path.join(tmp, mutation.file)
-        text = open(target).read()
-        for old, new in zip(mutation.old.split("\n---\n"), mutation.new.split("\n---\n")):
+        olds, news = mutation.old.split("\n---\n"), mutation.new.split("\n---\n")
+        files = mutation.file.split("|")
+        files = files * len(olds) if len(files) == 1 else files
+        for file, old, new in zip(files, olds, news):
+            target = os.path.join(tmp, file)
+            text = open(target).read()
             if text.count(old) != 1:
-                raise SystemExit(f"{mutation.file}: the snippet occurs {text.count(old)} times, expected once: {old!r}")
-            text = text.replace(old, new)
-        with open(target, "w") as f:
-            f.write(text)
+                raise SystemExit(f"{file}: the snippet occurs {text.count(old)} times, expected once: {old!r}")
+            with open(target, "w") as f:
+                f.write(text.replace(old, new))
         return run_notebook(notebook, tmp, timeout)
 
 
