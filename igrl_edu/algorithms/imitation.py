@@ -16,11 +16,28 @@ selects plain SGD, the pseudocode's literal step).
 
 A density for IBRL. Eq. (6) needs log pi_IL(a|s), so the clone must be a distribution, but the
 MSE loss trains only its mean. After training we set its standard deviation, per action
-component, to the root-mean-square residual of the clone on the demonstrations,
-sigma_j = sqrt(mean_i (a_ij - mu_j(s_i))^2): the maximum-likelihood sigma of a Gaussian whose
-mean is the clone (``std="fit"``, the default). The residuals are taken on the held-out
-demonstrations when there are any: on the training pairs a network that memorises its inputs
-(easy with random images) would report too small a sigma. ``std=<float>`` fixes it instead.
+component, by one of two rules stated in advance (``ImitationConfig.std``):
+
+- ``"fit"`` (the default): the root-mean-square residual of the clone on held-out
+  demonstrations, r_j = sqrt(mean_i (a_ij - mu_j(s_i))^2), the maximum-likelihood sigma of a
+  Gaussian whose mean is the clone (``fit_std``). On the training pairs a network that
+  memorises its inputs (easy with random images) would report too small a sigma.
+- ``"calibrated"``: sigma_j = sqrt(sigma_DART^2 + r_j^2) (``calibrated_std``), the spread of
+  the actions the demonstrator EXECUTED around the clone's mean, when the demonstrations were
+  driven with DART noise (Laskey et al. 2017: the executed action is the clean label plus
+  N(0, sigma_DART^2), the label stays clean): executed - mu = (label - mu) + noise, and the
+  two parts are independent. With clean demonstrations it is ``"fit"``.
+
+Either way sigma_j is at least ``std_floor`` (per component). A clean expert can make the
+residual of a component vanish (a brake it never uses): a Gaussian of sigma -> 0 there makes
+eq. (6)'s bonus diverge for any pi_theta that is not exactly the clone, so the floor is part of
+the rule, not a detail. ``std=<float>`` fixes sigma instead.
+
+Which demonstrations are "held out". Neighbouring frames of one episode are nearly the same
+frame: holding out random pairs (``val_split="pairs"``) measures the residual on frames the
+network has all but seen. ``val_split="episodes"`` holds out whole episodes, and
+``train(..., held_out=...)`` takes a separate set (e.g. episodes from other spawn points) to
+fit sigma on.
 
 Symbols -> code: S, A: ``demos.obs``, ``demos.act``;  n: ``batch_size``;  K: ``epochs``;
 eta: ``lr``;  J: ``loss``.
@@ -28,6 +45,8 @@ eta: ``lr``;  J: ``loss``.
 from __future__ import annotations
 
 import copy
+import math
+import numbers
 import time
 from dataclasses import dataclass, field
 from typing import Optional, Sequence, Union
@@ -51,7 +70,12 @@ from igrl_edu.envs.experts import Expert
 from igrl_edu.policies import GaussianPolicy, make_policy
 
 __all__ = ["ImitationConfig", "Demonstrations", "DemonstrationRecorder", "collect_demonstrations",
-           "mse_loss", "fit_std", "train"]
+           "mse_loss", "fit_std", "calibrated_std", "train"]
+
+#: The rules for the clone's sigma (besides a fixed number): see the module docstring.
+STD_RULES = ("fit", "calibrated")
+#: How the held-out share of the demonstrations is drawn.
+VAL_SPLITS = ("pairs", "episodes")
 
 
 @dataclass(frozen=True)
@@ -63,8 +87,12 @@ class ImitationConfig:
     lr: float = 1e-3  # eta
     optimizer: str = "adam"  # "adam" or "sgd" (the pseudocode's plain step)
     weight_decay: float = 0.0  # L2 penalty
-    val_fraction: float = 0.1  # share of demonstrations held out to measure generalisation
-    std: Union[str, float] = "fit"  # sigma of pi_IL: "fit" (RMS residual, MLE) or a fixed value
+    val_fraction: float = 0.1  # share of demonstrations held out to measure generalisation (and fit sigma on)
+    val_split: str = "pairs"  # what is held out: "pairs" (random pairs) or "episodes" (whole episodes,
+    # at least one: frames of one episode are near copies of each other)
+    std: Union[str, float] = "fit"  # sigma of pi_IL: "fit" (held-out RMS residual, MLE), "calibrated"
+    # (sqrt(sigma_DART^2 + residual^2), the spread of the executed actions) or a fixed value
+    std_floor: Union[float, Sequence[float]] = 1e-3  # lower bound on sigma of pi_IL: one number, or one per action component
     seed: int = 0  # seeds the network's initialisation, the split and the shuffling
     network: NetworkConfig = field(default_factory=NetworkConfig)  # the policy network (and device)
 
@@ -77,11 +105,19 @@ class ImitationConfig:
         check_choice(self, "optimizer", ("adam", "sgd"))
         if self.optimizer == "sgd" and not self.lr < 1.0:
             raise ValueError(f"ImitationConfig.lr (eta in Algorithm 1) must be < 1 for plain SGD; got {self.lr!r}")
-        if self.std != "fit":
+        check_choice(self, "val_split", VAL_SPLITS)
+        if self.std not in STD_RULES:
             try:
                 check_real(self, "std", 0.0, low_open=True)
             except ValueError:
-                raise ValueError(f"ImitationConfig.std must be 'fit' or a number > 0; got {self.std!r}") from None
+                raise ValueError(f"ImitationConfig.std must be one of {STD_RULES} or a number > 0; got {self.std!r}") from None
+        floor = self.std_floor
+        floors = floor if isinstance(floor, (tuple, list)) else (floor,)
+        if not floors or not all(isinstance(f, numbers.Real) and not isinstance(f, bool) and math.isfinite(f) and f > 0
+                                 for f in floors):
+            raise ValueError("ImitationConfig.std_floor must be a number > 0 or a tuple of them (one per action "
+                             f"component); got {floor!r}")
+        object.__setattr__(self, "std_floor", tuple(float(f) for f in floor) if isinstance(floor, (tuple, list)) else float(floor))
         check_seed(self)
         check_instance(self, "network", NetworkConfig)
 
@@ -90,8 +126,10 @@ class ImitationConfig:
 class Demonstrations:
     """Expert data: states S (M, *obs_shape) and actions A (M, act_dim), as float32 tensors.
 
-    ``source`` says where they came from (the expert, how many steps and envs, the seed), for
-    the record in a run's config.
+    ``source`` says where they came from (the expert, how many steps and envs, the seed, the
+    DART noise ``exec_noise_std``), for the record in a run's config. ``episode`` (M,) int64,
+    where known, numbers the episode each pair belongs to (0, 1, ...): what an episode-wise
+    held-out split needs.
     """
 
     obs: torch.Tensor
@@ -99,30 +137,51 @@ class Demonstrations:
     observation_space: gym.spaces.Box
     action_space: gym.spaces.Box
     source: dict = field(default_factory=dict)
+    episode: Optional[torch.Tensor] = None
 
     def __len__(self) -> int:
         return self.obs.shape[0]
 
+    @property
+    def exec_noise_std(self) -> float:
+        """sigma_DART: the std of the noise on the executed actions (0 for clean demonstrations)."""
+        return float(self.source.get("exec_noise_std", 0.0))
+
     def __add__(self, other: "Demonstrations") -> "Demonstrations":
-        """Aggregate two data sets (DAgger's D <- D u D_i)."""
+        """Aggregate two data sets (DAgger's D <- D u D_i); the other's episodes are numbered after ours."""
         if tuple(other.obs.shape[1:]) != tuple(self.obs.shape[1:]):
             raise ValueError(f"cannot join demonstrations of observation shapes {tuple(self.obs.shape[1:])} "
                              f"and {tuple(other.obs.shape[1:])}")
+        episode = None
+        if self.episode is not None and other.episode is not None:
+            first = int(self.episode.max()) + 1 if len(self) else 0
+            episode = torch.cat([self.episode, other.episode + first])
         return Demonstrations(torch.cat([self.obs, other.obs]), torch.cat([self.act, other.act]),
-                              self.observation_space, self.action_space, dict(self.source))
+                              self.observation_space, self.action_space, dict(self.source), episode)
+
+    def subset(self, idx: torch.Tensor) -> "Demonstrations":
+        """The pairs at ``idx`` (their episode numbers kept)."""
+        episode = None if self.episode is None else self.episode[idx]
+        return Demonstrations(self.obs[idx], self.act[idx], self.observation_space, self.action_space,
+                              dict(self.source), episode)
 
 
 class DemonstrationRecorder:
     """A sink for ``ExpertActor`` steps: the states s_t and the expert's labels a*_t, per env."""
 
     def __init__(self):
-        self.obs, self.labels, self.expert_acted, self.sent = [], [], [], []
+        self.obs, self.labels, self.expert_acted, self.sent, self.episodes = [], [], [], [], []
+        self._episode: Optional[np.ndarray] = None  # (N,) the running episode's number in each env
 
     def add(self, t, x: torch.Tensor, step: ExpertStep, rew, terminated, truncated, info, active) -> None:
         self.obs.append(x.cpu().numpy().copy())
         self.labels.append(step.label)
         self.expert_acted.append(step.expert_acted)
         self.sent.append(step.env_action)
+        if self._episode is None:
+            self._episode = np.zeros(len(step.label), dtype=np.int64)
+        self.episodes.append(self._episode.copy())
+        self._episode += np.asarray(terminated) | np.asarray(truncated)  # the next step starts a new episode
 
     def label_gap(self) -> float:
         """Mean |a*_t - a_t| (over steps and action components) between the expert's label and the
@@ -138,10 +197,14 @@ class DemonstrationRecorder:
         """The pairs, env after env (each env's steps in order), cut to ``n_steps`` pairs."""
         obs = np.stack(self.obs, axis=1)  # (N, T, *obs_shape)
         act = np.stack(self.labels, axis=1)  # (N, T, A)
+        per_env = np.stack(self.episodes, axis=1)  # (N, T): episode number within each env
+        episode = (np.arange(per_env.shape[0])[:, None] * (per_env.max() + 1) + per_env).reshape(-1)[:n_steps]
+        episode = np.unique(episode, return_inverse=True)[1].reshape(-1)  # numbered 0, 1, ... env after env
         obs = obs.reshape(-1, *obs.shape[2:])[:n_steps]
         act = act.reshape(-1, act.shape[-1])[:n_steps]
         return Demonstrations(torch.from_numpy(np.ascontiguousarray(obs)), torch.from_numpy(np.ascontiguousarray(act)),
-                              venv.single_observation_space, venv.single_action_space, dict(source or {}))
+                              venv.single_observation_space, venv.single_action_space, dict(source or {}),
+                              torch.from_numpy(episode.astype(np.int64)))
 
 
 def collect_demonstrations(
@@ -194,17 +257,62 @@ def mse_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 
 @torch.no_grad()
-def fit_std(policy: GaussianPolicy, x: torch.Tensor, act: torch.Tensor, batch: int = 1000, floor: float = 1e-3) -> torch.Tensor:
-    """sigma_j = sqrt(mean_i (a_ij - mu_j(x_i))^2), the MLE std of a Gaussian around the clone.
+def fit_std(policy: GaussianPolicy, x: torch.Tensor, act: torch.Tensor, batch: int = 1000,
+            floor: Union[float, torch.Tensor] = 1e-3) -> torch.Tensor:
+    """sigma_j = max(floor_j, sqrt(mean_i (a_ij - mu_j(x_i))^2)), the MLE std of a Gaussian around the clone.
 
-    ``x`` are network inputs (``policy.normalize(obs)``), ``act`` the expert's actions.
+    ``x`` are network inputs (``policy.normalize(obs)``), ``act`` the expert's actions; ``floor``
+    a number or one per component (``ImitationConfig.std_floor``; 0 gives the bare residual).
     """
     device = policy.log_std.device
     sq = torch.zeros(act.shape[1], device=device)
     for lo in range(0, x.shape[0], batch):
         mu = policy(x[lo : lo + batch].to(device))
         sq += ((act[lo : lo + batch].to(device) - mu) ** 2).sum(0)
-    return (sq / x.shape[0]).sqrt().clamp_min(floor)
+    return (sq / x.shape[0]).sqrt().clamp_min(torch.as_tensor(floor, device=device))
+
+
+def calibrated_std(residual_rms: torch.Tensor, exec_noise_std: float, floor: Union[float, torch.Tensor] = 0.0) -> torch.Tensor:
+    """sigma_j = max(floor_j, sqrt(sigma_DART^2 + r_j^2)): the spread of the executed actions around the clone.
+
+    Args:
+        residual_rms: r_j, the clone's RMS residual per component on held-out demonstrations (A,).
+        exec_noise_std: sigma_DART, the std of the noise that was added to the executed action.
+        floor: the lower bound, a number or (A,).
+
+    >>> calibrated_std(torch.tensor([0.3, 0.0]), 0.4)
+    tensor([0.5000, 0.4000])
+    """
+    if not exec_noise_std >= 0:
+        raise ValueError(f"exec_noise_std (sigma_DART) must be >= 0; got {exec_noise_std!r}")
+    sigma = (residual_rms**2 + float(exec_noise_std) ** 2).sqrt()
+    return sigma.clamp_min(torch.as_tensor(floor, dtype=sigma.dtype, device=sigma.device))
+
+
+def held_out_split(demos: Demonstrations, config: "ImitationConfig", generator: torch.Generator) -> tuple:
+    """(validation indices, training indices) of ``demos`` as ``config.val_split`` says.
+
+    "pairs": ``round(val_fraction * M)`` random pairs. "episodes": whole episodes in random
+    order until ``val_fraction`` of the pairs are held out, at least one episode (and at least
+    one left to train on) when ``val_fraction > 0``.
+    """
+    perm = torch.randperm(len(demos), generator=generator)
+    if config.val_split == "pairs" or config.val_fraction == 0:
+        n_val = int(round(config.val_fraction * len(demos)))
+        return perm[:n_val], perm[n_val:]
+    if demos.episode is None:
+        raise ValueError("ImitationConfig.val_split='episodes' needs demonstrations that number their episodes "
+                         "(Demonstrations.episode, recorded by collect_demonstrations)")
+    ids = torch.unique(demos.episode)
+    if len(ids) < 2:
+        raise ValueError(f"ImitationConfig.val_split='episodes' needs at least 2 episodes; the demonstrations have {len(ids)}")
+    order = ids[torch.randperm(len(ids), generator=generator)]
+    sizes = torch.stack([(demos.episode == e).sum() for e in order])
+    # the fewest leading episodes that hold out val_fraction of the pairs, between 1 and all but one
+    target = torch.tensor([config.val_fraction * len(demos)], dtype=torch.float64)
+    n_episodes = int(torch.searchsorted(sizes.cumsum(0).double(), target).clamp(0, len(ids) - 2)) + 1
+    val = torch.isin(demos.episode, order[:n_episodes])
+    return perm[val[perm]], perm[~val[perm]]
 
 
 def train(
@@ -213,8 +321,15 @@ def train(
     policy: Optional[GaussianPolicy] = None,
     quiet: bool = False,
     desc: str = "Imitation",
+    *,
+    held_out: Optional[Demonstrations] = None,
 ) -> TrainResult:
     """Algorithm 1: fit pi_theta's mean to the expert's actions by MSE, then set its std.
+
+    sigma's residuals come from ``held_out`` when given (demonstrations the clone never trains
+    on, e.g. from other spawn points), else from the held-out share of ``demos``
+    (``val_fraction``, ``val_split``), else from the training pairs; ``config.std`` says which
+    rule turns them into sigma (module docstring).
 
     Returns:
         ``TrainResult`` with ``history`` rows: epoch, train_loss, val_loss (NaN without a
@@ -234,9 +349,8 @@ def train(
     else:
         policy = copy.deepcopy(policy)
     policy.to(device)
-    perm = torch.randperm(len(demos), generator=gen)
-    n_val = int(round(config.val_fraction * len(demos)))
-    val_idx, train_idx = perm[:n_val], perm[n_val:]
+    val_idx, train_idx = held_out_split(demos, config, gen)
+    n_val = len(val_idx)
     if policy.obs_norm is not None:
         # The inputs' statistics come from the training demonstrations, once, and stay fixed.
         policy.obs_norm.update(demos.obs[train_idx].to(device))
@@ -279,8 +393,27 @@ def train(
             })
     policy.eval()
     # pi_IL must be a density (eq. 6): set sigma after the mean is trained
-    fit_obs, fit_act = (val_obs, val_act) if n_val else (obs, act)
-    sigma = fit_std(policy, fit_obs, fit_act) if config.std == "fit" else torch.full((policy.spec["act_dim"],), float(config.std))
+    sigma = _sigma(policy, config, demos, (val_obs, val_act) if n_val else (obs, act), held_out)
     with torch.no_grad():
         policy.log_std.copy_(sigma.log())
     return result
+
+
+def _sigma(policy: GaussianPolicy, config: ImitationConfig, demos: Demonstrations, split: tuple,
+           held_out: Optional[Demonstrations]) -> torch.Tensor:
+    """pi_IL's sigma (A,) by ``config.std``'s rule, on ``held_out`` or else the (inputs, labels) of ``split``."""
+    act_dim = policy.spec["act_dim"]
+    floor = torch.as_tensor(config.std_floor, dtype=torch.float32, device=policy.log_std.device)
+    if floor.numel() not in (1, act_dim):
+        raise ValueError(f"ImitationConfig.std_floor has {floor.numel()} components; the actions have {act_dim}")
+    if config.std not in STD_RULES:
+        return torch.full((act_dim,), float(config.std), device=floor.device)
+    if held_out is not None:
+        if tuple(held_out.obs.shape[1:]) != tuple(demos.obs.shape[1:]) or held_out.act.shape[1] != act_dim:
+            raise ValueError(f"held_out demonstrations of shapes {tuple(held_out.obs.shape[1:])}, {held_out.act.shape[1]} "
+                             f"actions do not match the training ones ({tuple(demos.obs.shape[1:])}, {act_dim})")
+        split = (policy.normalize(held_out.obs.to(floor.device)), held_out.act)
+    residual = fit_std(policy, *split, floor=0.0)  # r_j on held-out pairs
+    if config.std == "fit":
+        return residual.clamp_min(floor)
+    return calibrated_std(residual, demos.exec_noise_std, floor)
