@@ -35,6 +35,12 @@ log-probabilities at collection and at update come from the same function.
 
 The pieces a student may replace are arguments of ``train``: ``advantage_fn`` (GAE),
 ``surrogate_fn`` (eq. 5), ``update_fn`` (the whole minibatch loop) and ``reward_bonus`` (IBRL).
+``update``'s ``extra_loss`` adds a term to every minibatch's loss (guided PPO's
+behaviour-cloning term, guided_ppo.py).
+
+The actor (pi_theta) and the critic (V_phi) are two parameter groups of one Adam: they share
+eta, except during RRI's actor warm-up (``actor_warmup_epochs``), when the actor's eta rises
+from 0 (``actor_lr_factor``).
 """
 from __future__ import annotations
 
@@ -65,6 +71,8 @@ from igrl_edu.policies.gaussian import gaussian_entropy, gaussian_log_prob
 
 #: A reward bonus hook: (env observations (M, *obs_shape), raw actions (M, A), log pi_theta (M,)) -> bonus (M,).
 RewardBonus = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+#: A term added to the loss of every minibatch: (policy, minibatch, generator) -> scalar tensor (to minimise).
+ExtraLoss = Callable[[GaussianPolicy, Batch, torch.Generator], torch.Tensor]
 
 
 @dataclass(frozen=True)
@@ -164,11 +172,13 @@ def update(
     generator: torch.Generator,
     surrogate_fn: Callable = clipped_surrogate,
     train_policy: bool = True,
+    extra_loss: Optional[ExtraLoss] = None,
 ) -> dict:
     """PPO's inner loop: ``update_epochs`` passes of shuffled minibatches over one batch.
 
     With ``train_policy=False`` only the value loss is minimised (RRI's critic warm-up): the
-    policy receives no gradient and stays where it is.
+    policy receives no gradient and stays where it is. ``extra_loss``, when given, is added to
+    each minimised loss while the policy trains (guided_ppo.py); it may draw from ``generator``.
 
     Returns the mean over minibatches of policy_loss, value_loss, entropy, approx_kl, clip_frac.
     """
@@ -180,6 +190,8 @@ def update(
         for minibatch in batch.minibatches(perm, config.minibatch_size):
             out = ppo_losses(policy, value_fn, minibatch, config, surrogate_fn)
             loss = out["loss"] if train_policy else config.vf_coef * out["value_loss"]
+            if extra_loss is not None and train_policy:
+                loss = loss + extra_loss(policy, minibatch, generator)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             clip_grad_norm(params, config.max_grad_norm)
@@ -197,6 +209,19 @@ def update(
 
 #: The per-minibatch diagnostics that ``update`` averages.
 STAT_KEYS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
+
+
+def actor_lr_factor(rl_epoch: int, warmup_epochs: int) -> float:
+    """The actor's share of eta in RL epoch j = 0, 1, ...: min(1, (j + 1) / (W + 1)), W = ``warmup_epochs``.
+
+    Linear from 0 (the critic-only epochs before j = 0) to 1 at j = W (PIRLNav's actor warm-up):
+
+    >>> [actor_lr_factor(j, 3) for j in range(5)]
+    [0.25, 0.5, 0.75, 1.0, 1.0]
+    """
+    if rl_epoch < 0 or warmup_epochs < 0:
+        raise ValueError(f"the RL epoch and the warm-up length must be >= 0; got {rl_epoch}, {warmup_epochs}")
+    return min(1.0, (rl_epoch + 1) / (warmup_epochs + 1))
 
 
 @torch.no_grad()
@@ -229,6 +254,7 @@ def train(
     surrogate_fn: Callable = clipped_surrogate,
     update_fn: Callable = update,
     value_warmup_epochs: int = 0,
+    actor_warmup_epochs: int = 0,
     update_obs_norm: bool = True,
     resume: Optional[dict] = None,
 ) -> TrainResult:
@@ -247,6 +273,8 @@ def train(
         update_fn: the minibatch loop, with the signature of ``update``.
         value_warmup_epochs: epochs before the K that train only V, on pi_theta_0's rollouts
             (RRI); the same seed stream runs through them and the RL epochs.
+        actor_warmup_epochs: the first RL epochs in which the actor's eta rises linearly from 0
+            to ``config.lr`` (``actor_lr_factor``; RRI); the critic's eta is not scaled.
         update_obs_norm: update the policy's observation statistics while collecting (RRI
             keeps the clone's fixed).
         resume: a snapshot (``TrainResult.checkpoint``, or ``trainer.pt`` of a saved run) to
@@ -259,7 +287,8 @@ def train(
         ``TrainResult`` with ``history`` rows holding: epoch, phase ("value_warmup" or "rl"),
         env_steps, reward_per_step (mean env reward), bonus_per_step, episode_return, episodes,
         mean_action (clipped mu, averaged over the epoch's states), policy_std, policy_loss,
-        value_loss, entropy, approx_kl, clip_frac, lr, wall_time (s since the start).
+        value_loss, entropy, approx_kl, clip_frac, lr (the critic's eta), actor_lr, wall_time (s
+        since the start), and what ``update_fn`` returns besides.
     """
     check_config(config, PPOConfig, "ppo.train",
                  "; IBRL and RRI have their own trainers (ibrl.train, rri.train)" if hasattr(config, "ppo") else "")
@@ -276,10 +305,12 @@ def train(
     # BatchNorm/dropout in eval mode: the same function at collection and at update
     policy.eval()
     value_fn.eval()
-    params = [p for p in list(policy.parameters()) + list(value_fn.parameters()) if p.requires_grad]
+    # two parameter groups, actor then critic: one Adam, whose eta RRI's actor warm-up scales for the actor alone
+    groups = [{"params": [p for p in m.parameters() if p.requires_grad], "name": name}
+              for name, m in (("policy", policy), ("value_fn", value_fn))]
     # fused: the whole Adam step in one kernel per tensor (foreach=True makes nine passes over the
     # tensors for the same formula; the results agree to rounding)
-    optimizer = torch.optim.Adam(params, lr=config.lr, eps=1e-5, fused=True)
+    optimizer = torch.optim.Adam([g for g in groups if g["params"]], lr=config.lr, eps=1e-5, fused=True)
 
     runner = Runner(venv, policy.obs_norm, device)
     runner.reset(seed=config.seed)
@@ -302,9 +333,12 @@ def train(
         for k in progress(total_epochs, desc, quiet, first_epoch):
             warming_up = k < value_warmup_epochs
             result.stage = "value_warmup" if warming_up else "rl"
+            lr = config.lr
             if config.anneal_lr and not warming_up:
-                for group in optimizer.param_groups:
-                    group["lr"] = config.lr * (1.0 - (k - value_warmup_epochs) / config.epochs)
+                lr = config.lr * (1.0 - (k - value_warmup_epochs) / config.epochs)
+            actor_lr = 0.0 if warming_up else lr * actor_lr_factor(k - value_warmup_epochs, actor_warmup_epochs)
+            for group in optimizer.param_groups:
+                group["lr"] = actor_lr if group["name"] == "policy" else lr
             # Algorithm 2, lines 4-8: run pi_theta_k for T steps (episodes continue across epochs)
             roll = buffer.collect(runner, actor, update_obs_norm and policy.obs_norm is not None)
             rew, bonus = roll.rew, torch.zeros_like(roll.rew)
@@ -333,7 +367,8 @@ def train(
                 "mean_action": roll.mean_action.flatten(0, 1).mean(0).tolist(),
                 "policy_std": policy.std.tolist(),
                 **stats,
-                "lr": optimizer.param_groups[0]["lr"],
+                "lr": lr,
+                "actor_lr": actor_lr,
                 "wall_time": time.perf_counter() - start,
             })
             result.checkpoint = checkpoint.snapshot(k + 1, modules, optimizer, gen, runner, result.history)

@@ -17,6 +17,15 @@ only the value on the clone's own rollouts, so that the first policy updates are
 by a random critic's advantages. Warm-up and RL are one PPO run: one seed stream, fresh data
 in every epoch, and the warm-up's env steps count in the budget.
 
+The actor's warm-up (PIRLNav, Ramrakhya et al. 2023: a critic-only phase, then the actor's
+learning rate rises linearly from 0). With ``actor_warmup_epochs = W`` the actor's eta in RL
+epoch j is eta * min(1, (j + 1) / (W + 1)) (``ppo.actor_lr_factor``), the critic's stays eta:
+the first policy steps, taken on a critic that has just learnt, are small ones. PIRLNav ramps
+over updates; we ramp per epoch, so that the schedule is one number per history row::
+
+    epoch            value warm-up (V only)   | RL epochs j = 0, 1, 2, ...
+    eta of the actor 0 ... 0                  | eta/(W+1), 2 eta/(W+1), ..., eta, eta, ...
+
 The spread. The clone's sigma is the RMS residual of its mean on held-out demonstrations
 (imitation.py): the right density for IBRL's eq. (6), but often far too small to explore
 with (a clean expert is matched to a few millimetres of steering). ``init_log_std`` resets it
@@ -40,17 +49,19 @@ from igrl_edu.policies import GaussianPolicy, copy_weights, load_policy
 
 @dataclass(frozen=True)
 class RRIConfig:
-    """PPO's hyperparameters, what to freeze, the critic's warm-up and the initial spread."""
+    """PPO's hyperparameters, what to freeze, the critic's and the actor's warm-ups and the initial spread."""
 
     ppo: ppo.PPOConfig = field(default_factory=ppo.PPOConfig)  # the PPO run (K = ppo.epochs after the warm-up)
     freeze: Sequence[str] = ()  # layers of pi_theta kept at their cloned weights (Sec. 6.1)
     value_warmup_epochs: int = 0  # epochs that train only V before the policy moves
+    actor_warmup_epochs: int = 0  # W: RL epochs over which the actor's eta rises linearly from 0 (PIRLNav)
     init_log_std: Optional[float] = None  # reset log sigma to this value; None keeps the clone's
 
     def __post_init__(self):
         check_instance(self, "ppo", ppo.PPOConfig)
         check_names(self, "freeze")
         check_int(self, "value_warmup_epochs", 0)
+        check_int(self, "actor_warmup_epochs", 0)
         check_real(self, "init_log_std", -20.0, 2.0, optional=True)
 
     @property
@@ -104,7 +115,8 @@ def train(
         freeze_layers(policy, config.freeze)
         result = ppo.train(
             venv, config.ppo, policy=policy, quiet=quiet, desc=desc,
-            value_warmup_epochs=config.value_warmup_epochs, update_obs_norm=False, resume=resume,
+            value_warmup_epochs=config.value_warmup_epochs, actor_warmup_epochs=config.actor_warmup_epochs,
+            update_obs_norm=False, resume=resume,
             update_fn=update_fn,
         )
     finally:

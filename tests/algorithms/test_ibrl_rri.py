@@ -172,3 +172,55 @@ def test_ibrl_refuses_a_clone_of_another_env_before_training():
 def test_ibrl_and_rri_configs_are_validated(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+def test_actor_lr_factor_by_hand():
+    assert [ppo.actor_lr_factor(j, 3) for j in range(5)] == [0.25, 0.5, 0.75, 1.0, 1.0]
+    assert [ppo.actor_lr_factor(j, 0) for j in range(3)] == [1.0, 1.0, 1.0]  # no warm-up: eta from the start
+    with pytest.raises(ValueError):
+        ppo.actor_lr_factor(-1, 3)
+
+
+def _watched_rri(cfg, clone):
+    """rri.train, and the policy's weights after every epoch (through update_fn)."""
+    after = []
+
+    def watch(policy, *args, **kwargs):
+        stats = ppo.update(policy, *args, **kwargs)
+        after.append({k: v.clone() for k, v in policy.state_dict().items()})
+        return stats
+
+    return rri.train(FAKE_CARLA_ID, clone, cfg, env_kwargs=TINY, quiet=True, update_fn=watch), after
+
+
+def test_rri_actor_warmup_schedule_and_the_actor_still_in_the_critic_phase():
+    clone = _clone()
+    cfg = rri.RRIConfig(ppo=ppo.PPOConfig(epochs=4, steps_per_epoch=200, num_envs=2, lr=1e-3, network=mlp(32, 32)),
+                        value_warmup_epochs=2, actor_warmup_epochs=3)
+    result, after = _watched_rri(cfg, clone)
+    # eta of the actor: 0 in the two critic-only epochs, then 1/4, 2/4, 3/4, 1 of eta; the critic's eta throughout
+    assert result.column("actor_lr").tolist() == pytest.approx([0.0, 0.0, 2.5e-4, 5e-4, 7.5e-4, 1e-3])
+    assert result.column("lr").tolist() == pytest.approx([1e-3] * 6)
+    start = {k: v for k, v in clone.state_dict().items()}
+    for epoch in (0, 1):  # the actor does not move while the critic warms up
+        assert all(torch.equal(after[epoch][k], start[k]) for k in start), epoch
+    assert not torch.equal(after[2]["mu_head.weight"], start["mu_head.weight"])
+
+
+def test_rri_actor_warmup_makes_the_first_steps_smaller_and_follows_the_annealing():
+    clone = _clone()
+    base = ppo.PPOConfig(epochs=2, steps_per_epoch=200, num_envs=2, lr=1e-3, anneal_lr=True, network=mlp(32, 32))
+
+    def first_step(warmup):
+        result, after = _watched_rri(rri.RRIConfig(ppo=base, value_warmup_epochs=1, actor_warmup_epochs=warmup), clone)
+        return result, (after[1]["mu_head.weight"] - after[0]["mu_head.weight"]).abs().sum().item()
+
+    ramped, small = first_step(3)
+    plain, large = first_step(0)
+    assert small < 0.5 * large  # Adam's steps scale with eta: a quarter of eta, about a quarter of the change
+    # annealed eta of the RL epochs (1, 1/2 of eta), scaled by the ramp (1/4, 2/4) for the actor
+    assert ramped.column("lr").tolist() == pytest.approx([1e-3, 1e-3, 5e-4])
+    assert ramped.column("actor_lr").tolist() == pytest.approx([0.0, 2.5e-4, 2.5e-4])
+    assert plain.column("actor_lr").tolist() == pytest.approx([0.0, 1e-3, 5e-4])
+    with pytest.raises(ValueError, match="actor_warmup_epochs"):
+        rri.RRIConfig(actor_warmup_epochs=-1)
