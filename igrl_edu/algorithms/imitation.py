@@ -392,28 +392,37 @@ def train(
                 "wall_time": time.perf_counter() - start,
             })
     policy.eval()
-    # pi_IL must be a density (eq. 6): set sigma after the mean is trained
-    sigma = _sigma(policy, config, demos, (val_obs, val_act) if n_val else (obs, act), held_out)
+    # pi_IL must be a density (eq. 6): set sigma after the mean is trained, from held-out residuals
+    fit_obs, fit_act = _held_out_pairs(policy, demos, held_out, (val_obs, val_act) if n_val else (obs, act))
+    floor = _floor(config, policy)
+    if config.std == "fit":  # sigma_j = max(floor_j, r_j)
+        sigma = fit_std(policy, fit_obs, fit_act, floor=floor)
+    elif config.std == "calibrated":  # sigma_j = max(floor_j, sqrt(sigma_DART^2 + r_j^2))
+        sigma = calibrated_std(fit_std(policy, fit_obs, fit_act, floor=0.0), demos.exec_noise_std, floor)
+    else:
+        sigma = torch.full((policy.spec["act_dim"],), float(config.std))
     with torch.no_grad():
         policy.log_std.copy_(sigma.log())
     return result
 
 
-def _sigma(policy: GaussianPolicy, config: ImitationConfig, demos: Demonstrations, split: tuple,
-           held_out: Optional[Demonstrations]) -> torch.Tensor:
-    """pi_IL's sigma (A,) by ``config.std``'s rule, on ``held_out`` or else the (inputs, labels) of ``split``."""
+def _floor(config: ImitationConfig, policy: GaussianPolicy) -> torch.Tensor:
+    """``config.std_floor`` as a tensor of one or ``act_dim`` components, on the policy's device."""
     act_dim = policy.spec["act_dim"]
     floor = torch.as_tensor(config.std_floor, dtype=torch.float32, device=policy.log_std.device)
     if floor.numel() not in (1, act_dim):
         raise ValueError(f"ImitationConfig.std_floor has {floor.numel()} components; the actions have {act_dim}")
-    if config.std not in STD_RULES:
-        return torch.full((act_dim,), float(config.std), device=floor.device)
-    if held_out is not None:
-        if tuple(held_out.obs.shape[1:]) != tuple(demos.obs.shape[1:]) or held_out.act.shape[1] != act_dim:
-            raise ValueError(f"held_out demonstrations of shapes {tuple(held_out.obs.shape[1:])}, {held_out.act.shape[1]} "
-                             f"actions do not match the training ones ({tuple(demos.obs.shape[1:])}, {act_dim})")
-        split = (policy.normalize(held_out.obs.to(floor.device)), held_out.act)
-    residual = fit_std(policy, *split, floor=0.0)  # r_j on held-out pairs
-    if config.std == "fit":
-        return residual.clamp_min(floor)
-    return calibrated_std(residual, demos.exec_noise_std, floor)
+    return floor
+
+
+def _held_out_pairs(policy: GaussianPolicy, demos: Demonstrations, held_out: Optional[Demonstrations],
+                    split: tuple) -> tuple:
+    """The (inputs, labels) sigma is fitted on: ``held_out``'s when given, else ``split``'s."""
+    if held_out is None:
+        return split
+    if tuple(held_out.obs.shape[1:]) != tuple(demos.obs.shape[1:]) or held_out.act.shape[1:] != demos.act.shape[1:]:
+        raise ValueError(f"held_out demonstrations of shapes {tuple(held_out.obs.shape[1:])} (observations) and "
+                         f"{tuple(held_out.act.shape[1:])} (actions) do not match the training ones "
+                         f"({tuple(demos.obs.shape[1:])}, {tuple(demos.act.shape[1:])})")
+    with torch.no_grad():
+        return policy.normalize(held_out.obs.to(policy.log_std.device)), held_out.act

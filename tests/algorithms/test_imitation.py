@@ -210,3 +210,10 @@ def test_the_floor_is_explicit():
 def test_invalid_sigma_settings(kwargs, match):
     with pytest.raises(ValueError, match=match):
         imitation.ImitationConfig(**kwargs)
+
+
+def test_a_held_out_set_of_another_shape_is_refused(tiny_env):
+    demos = imitation.collect_demonstrations(tiny_env, GaussianExpert(), 100)
+    other = imitation.Demonstrations(torch.rand(10, 2), torch.rand(10, 3), tiny_env.observation_space, tiny_env.action_space)
+    with pytest.raises(ValueError, match="held_out demonstrations"):
+        imitation.train(demos, imitation.ImitationConfig(epochs=1, network=mlp(8)), quiet=True, held_out=other)
