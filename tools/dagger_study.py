@@ -74,6 +74,7 @@ VARIANTS = {
     "cars16x50": "16 cars x 50 steps per round",
     "pexpert": "an expert without memory: its speed controller's integral term off (ki = 0)",
     "rounds6": "6 rounds of 4 cars x 100 steps (the same labels in more, smaller rounds)",
+    "rounds6_geometric": "6 rounds of 4 cars x 100 steps, and beta_i = 0.5^i",
     "epochs60": "60 passes per re-fit instead of 30",
     "continue": "a car that leaves the road (or reaches the time limit) restarts at the next spawn point ahead, "
                 "so that each car's rollouts go on round the lap (as a game puts a kart back on the track)",
@@ -130,6 +131,8 @@ def make(variant: str, preset, seed: int):
         expert_cfg = dataclasses.replace(expert_cfg, ki=0.0)
     elif variant == "rounds6":
         config = dataclasses.replace(config, rounds=6, steps_per_round=400)
+    elif variant == "rounds6_geometric":
+        config = dataclasses.replace(config, rounds=6, steps_per_round=400, beta="geometric", beta_decay=0.5)
     elif variant == "epochs60":
         config = dataclasses.replace(config, imitation=dataclasses.replace(config.imitation, epochs=60))
     elif variant not in ("base", "continue"):

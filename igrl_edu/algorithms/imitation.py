@@ -26,7 +26,8 @@ component, by one of two rules stated in advance (``ImitationConfig.std``):
   the actions the demonstrator EXECUTED around the clone's mean, when the demonstrations were
   driven with DART noise (Laskey et al. 2017: the executed action is the clean label plus
   N(0, sigma_DART^2), the label stays clean): executed - mu = (label - mu) + noise, and the
-  two parts are independent. With clean demonstrations it is ``"fit"``.
+  two parts are independent. With clean demonstrations it is ``"fit"``. How much noise:
+  ``dart_noise_std``, the size of a clean clone's own held-out error (DART's choice).
 
 Either way sigma_j is at least ``std_floor`` (per component). A clean expert can make the
 residual of a component vanish (a brake it never uses): a Gaussian of sigma -> 0 there makes
@@ -70,7 +71,7 @@ from igrl_edu.envs.experts import Expert
 from igrl_edu.policies import GaussianPolicy, make_policy
 
 __all__ = ["ImitationConfig", "Demonstrations", "DemonstrationRecorder", "collect_demonstrations",
-           "mse_loss", "fit_std", "calibrated_std", "train"]
+           "mse_loss", "fit_std", "calibrated_std", "dart_noise_std", "train"]
 
 #: The rules for the clone's sigma (besides a fixed number): see the module docstring.
 STD_RULES = ("fit", "calibrated")
@@ -287,6 +288,20 @@ def calibrated_std(residual_rms: torch.Tensor, exec_noise_std: float, floor: Uni
         raise ValueError(f"exec_noise_std (sigma_DART) must be >= 0; got {exec_noise_std!r}")
     sigma = (residual_rms**2 + float(exec_noise_std) ** 2).sqrt()
     return sigma.clamp_min(torch.as_tensor(floor, dtype=sigma.dtype, device=sigma.device))
+
+
+def dart_noise_std(residual_rms: torch.Tensor) -> float:
+    """sigma_DART for new demonstrations: the RMS over components of a clone's held-out residual r_j.
+
+    DART's choice (Laskey et al. 2017): inject noise of the size of the learner's own error, so
+    that the demonstrations show the states the learner's mistakes lead to, and how the expert
+    recovers from them. One number, sqrt(mean_j r_j^2), because the execution noise is the same on
+    every component (``exec_noise_std``).
+
+    >>> round(dart_noise_std(torch.tensor([0.1, 0.0, 0.2])), 4)
+    0.1291
+    """
+    return float(residual_rms.double().pow(2).mean().sqrt())
 
 
 def held_out_split(demos: Demonstrations, config: "ImitationConfig", generator: torch.Generator) -> tuple:

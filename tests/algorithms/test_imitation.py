@@ -217,3 +217,9 @@ def test_a_held_out_set_of_another_shape_is_refused(tiny_env):
     other = imitation.Demonstrations(torch.rand(10, 2), torch.rand(10, 3), tiny_env.observation_space, tiny_env.action_space)
     with pytest.raises(ValueError, match="held_out demonstrations"):
         imitation.train(demos, imitation.ImitationConfig(epochs=1, network=mlp(8)), quiet=True, held_out=other)
+
+
+def test_dart_noise_std_by_hand():
+    # sqrt((0.01 + 0 + 0.04) / 3) = 0.1291
+    assert imitation.dart_noise_std(torch.tensor([0.1, 0.0, 0.2])) == pytest.approx(0.129099, abs=1e-6)
+    assert imitation.dart_noise_std(torch.tensor([0.3, 0.3])) == pytest.approx(0.3)
