@@ -43,7 +43,7 @@ HELD_OUT_SPAWNS = (3, 6, 9)
 
 
 def demos(preset, n, spawns, seed, noise=0.0):
-    return expert_demonstrations(n, spawns, seed, noise, env_kwargs=preset.env_kwargs, wrapper=preset.wrapper)
+    return expert_demonstrations(n, spawns, seed, noise, env_kwargs=preset.env_kwargs, wrapper=preset.vector_wrapper)
 
 
 def kl_per_component(mu_t, std_t, mu_il, std_il):

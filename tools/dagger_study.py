@@ -42,10 +42,11 @@ class RecordingExpert:
     def __call__(self, obs, env):
         world = env.unwrapped
         action = self.expert.act(env)
+        state = world.get_state()  # a single env's or a vector env's car: the same snapshot format
         self.log.append({
             "round": self.phase[0], "car": self.car, "spawn": int(world.spawn_index),
-            "step": int(world.episode_steps), "distance": float(world.distance), "s": float(world._s),
-            "offset": float(world._offset),
+            "step": int(world.episode_steps), "distance": float(world.distance), "s": float(state["arc_length"]),
+            "offset": float(state["offset"]),
             "speed": float(world.car.speed), "integral": float(self.expert._integral),
             "steer": float(action[0]), "brake": float(action[1]), "throttle": float(action[2]),
         })
@@ -161,7 +162,7 @@ def run(variant: str, seed: int, preset_name: str = "quick") -> dict:
         spec = preset.demos  # round 0: the clone's own expert frames, driven by the same expert
         initial = expert_demonstrations(spec.n_episodes, spec.spawn_points, seed, spec.exec_noise_std,
                                         expert=LaneExpert(config=expert_cfg), env_kwargs=preset.env_kwargs,
-                                        wrapper=preset.wrapper)
+                                        wrapper=preset.vector_wrapper)
         result = dagger.train(venv, experts, config, initial=initial, evaluate=hook, quiet=True)
     finally:
         venv.close()
@@ -176,7 +177,7 @@ def expert_labels(spec: DemoSpec, seed: int, preset_name: str = "quick") -> list
     log, phase = [], [0]
     from igrl_edu.experiments.lane_task import one_env_per_start
     starts = [spec.spawn_points[i % len(spec.spawn_points)] for i in range(spec.n_episodes)]
-    venv = one_env_per_start(starts, preset.env_kwargs, wrapper=preset.wrapper)
+    venv = one_env_per_start(starts, preset.env_kwargs, wrapper=preset.vector_wrapper)
     experts = [RecordingExpert(i, log, phase, LaneExpert()) for i in range(spec.n_episodes)]
     try:
         imitation.collect_demonstrations(venv, experts, spec.pairs, seed=[seed + i for i in range(spec.n_episodes)],
