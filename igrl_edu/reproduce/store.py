@@ -10,6 +10,9 @@
 
 A DIR that holds a reproduction with other settings, or files that are not a reproduction, is
 refused (``ResultsExist``) unless forced, which replaces the old results (and nothing else).
+One difference is not "other settings": a preset that only ADDS methods (and the preset values
+that only they read, keys the old settings do not have) extends the run in DIR (``extends``):
+every saved task is kept, only the new methods' tasks run, and run.json takes the new settings.
 """
 from __future__ import annotations
 
@@ -43,6 +46,33 @@ def settings_of(experiments: Sequence[str], preset: str, seeds: int, device: str
     presets = {e: EXPERIMENTS[e].preset_values(EXPERIMENTS[e].PRESETS[preset]) for e in experiments}
     return {"experiments": list(experiments), "preset": preset, "seeds": seeds, "device": device,
             "preset_values": {e: presets[e] for e in experiments}, "igrl_edu": igrl_edu.__version__}
+
+
+def extends(theirs: dict, ours: dict) -> bool:
+    """Whether settings ``ours`` are settings ``theirs`` with methods added, and nothing else changed.
+
+    Per experiment, ``ours`` may list more methods (the old ones first, in their order) and hold
+    preset values under keys ``theirs`` lacks (what the new methods read); every other value,
+    of every experiment and of the run (seeds, device, version), must be equal. Equal settings
+    are not an extension.
+    """
+    if theirs == ours or set(theirs) != set(ours):
+        return False
+    if any(theirs[k] != ours[k] for k in ours if k != "preset_values"):
+        return False
+    old, new = theirs.get("preset_values") or {}, ours.get("preset_values") or {}
+    if set(old) != set(new):
+        return False
+    for exp, values in new.items():
+        before = old[exp]
+        if set(before) - set(values):
+            return False
+        methods_before, methods_now = list(before.get("methods", [])), list(values.get("methods", []))
+        if methods_now[:len(methods_before)] != methods_before:
+            return False
+        if any(before[k] != values[k] for k in before if k != "methods"):
+            return False
+    return True
 
 
 def _differences(theirs: dict, ours: dict) -> str:
@@ -86,6 +116,11 @@ class ResultStore:
         occupied = os.path.isdir(out) and bool(os.listdir(out))
         run = self._read_run() if occupied else None
         compatible = run is not None and run.get("settings") == settings
+        if not force and run is not None and extends(run.get("settings") or {}, settings):
+            # methods added: the saved tasks stay (their settings are unchanged), the new ones run
+            write_json(self.run_path, {**run, "settings": settings, "tasks": [t.key for t in tasks],
+                                       "extended_from": run.get("settings")})
+            compatible = True
         if force:
             self.clear()
         elif occupied and run is None:
