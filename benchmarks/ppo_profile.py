@@ -117,7 +117,7 @@ PARTS = {
     "backward": [(torch.Tensor, "backward")],
     "optimizer (zero_grad, clip, Adam)": [
         (torch.optim.Adam, "step"), (torch.optim.Optimizer, "zero_grad"), (torch.nn.utils, "clip_grad_norm_"),
-        (ppo, "clip_grad_norm")],
+        (ppo, "clip_grad_norm"), (ppo, "clip_gradients")],
 }
 #: Functions that start a phase: what they and their callees do counts there.
 PHASE_STARTS = {(rollout.RolloutBuffer, "collect"): "collection",

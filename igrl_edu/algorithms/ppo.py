@@ -10,13 +10,15 @@ Pseudocode (Algorithm 2 with PPO's pieces, as this file implements it)::
     for k = 0, 1, ..., K-1:                                        # K = epochs
         run pi_theta_k for T steps: x_t, a_t, log pi_k(a_t|x_t), r_t, V_phi(x_t)   # Alg. 2, lines 4-8
         (IBRL only) r_t <- r_t + bonus_t                            # eq. (6)
+        (norm_reward only) r_t <- r_t / std(R), R the running discounted return
         A_t <- GAE(gamma, lambda) from r_t, V_phi(x_t), V_phi(x_t+1)  # eq. (4) when lambda = 1
         G_t <- A_t + V_phi(x_t)                                     # targets for the value
         for e = 1 .. update_epochs, for each minibatch:             # Alg. 2, lines 9-10, as PPO does them
             R_t <- pi_theta(a_t|x_t) / pi_theta_k(a_t|x_t)
             L <- -mean min(R_t A_t, clip(R_t, 1-eps, 1+eps) A_t)    # eq. (5), corrected
                  + c_v 1/2 mean (V_phi(x_t) - G_t)^2 - c_e mean H[pi_theta(.|x_t)]
-            theta, phi <- Adam step on L (global grad norm clipped)
+            g_theta, g_phi <- grad L; each clipped to norm max_grad_norm on its own
+            theta, phi <- Adam step with g_theta, g_phi
     return pi_theta_K
 
 x_t is the observation as the policy saw it (normalised when ``obs_norm`` is on): the buffer
@@ -28,8 +30,21 @@ R_t: ``ratio``;  A_t: ``adv``;  G_t: ``ret``.
 
 Details that matter for continuous actions (following CleanRL's ppo_continuous_action):
 state-independent log-std; the clipped action goes to the env, the raw sample to log-probs;
-advantage normalisation per minibatch; global grad-norm clipping; orthogonal initialisation;
-optional observation normalisation. Truncation (time limit) is not termination: we bootstrap
+advantage normalisation per minibatch; grad-norm clipping; orthogonal initialisation;
+optional observation and reward normalisation.
+
+Why the policy's and the value's gradients are clipped apart (``clip_grad="separate"``). The
+policy loss does not grow with the reward's scale (its advantages are normalised per
+minibatch); the value loss grows with its square. CleanRL and Stable-Baselines3 clip one norm
+over both (``clip_grad="global"``): with returns of ~10^5 (IBRL's eq. (6) bonus with a narrow
+pi_IL is ~10^4 per step) the value's gradient is ~10^6 times the policy's, the common clip
+factor ~10^-6, and the policy's gradient, shrunk by it, falls below Adam's eps: the policy stops
+moving while every loss looks normal. Clipped apart, each network's step is bounded by its own
+gradient alone, whatever the other's scale. The history logs both gradient norms before
+clipping, both clip factors and ``policy_step`` (how far an epoch moved theta), so that a starved
+update shows. ``norm_reward`` (SB3's ``VecNormalize(norm_reward=True)``, as CleanRL's MuJoCo
+PPO does) divides the rewards by the running std of the discounted return instead, so that no
+gradient is large in the first place. Truncation (time limit) is not termination: we bootstrap
 from V(s_T). BatchNorm and dropout layers run in eval mode throughout RL, so that the
 log-probabilities at collection and at update come from the same function.
 
@@ -53,8 +68,10 @@ import numpy as np
 import torch
 
 from igrl_edu.algorithms import checkpoint
-from igrl_edu.algorithms.config import NetworkConfig, check_bool, check_config, check_instance, check_int, check_real, check_seed
-from igrl_edu.algorithms.core import clipped_surrogate, gae_advantages, normalize
+from igrl_edu.algorithms.config import (
+    NetworkConfig, check_bool, check_choice, check_config, check_instance, check_int, check_real, check_seed,
+)
+from igrl_edu.algorithms.core import ReturnScale, clip_factor, clipped_surrogate, gae_advantages, grad_norm, normalize
 from igrl_edu.algorithms.rollout import Batch, RolloutBuffer
 from igrl_edu.algorithms.env_adapters import EnvLike, check_box_spaces, check_policy_fits, make_vector_env
 from igrl_edu.algorithms.runner import PolicyActor, Runner
@@ -68,11 +85,16 @@ from igrl_edu.algorithms.training import (
 )
 from igrl_edu.policies import GaussianPolicy, ValueFunction, make_value
 from igrl_edu.policies.gaussian import gaussian_entropy, gaussian_log_prob
+from igrl_edu.seeding import reset_seeds
 
 #: A reward bonus hook: (env observations (M, *obs_shape), raw actions (M, A), log pi_theta (M,)) -> bonus (M,).
 RewardBonus = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 #: A term added to the loss of every minibatch: (policy, minibatch, generator) -> scalar tensor (to minimise).
 ExtraLoss = Callable[[GaussianPolicy, Batch, torch.Generator], torch.Tensor]
+
+
+#: How the gradients are clipped before each Adam step (``PPOConfig.clip_grad``).
+CLIP_GRAD_MODES = ("separate", "global")
 
 
 @dataclass(frozen=True)
@@ -92,9 +114,12 @@ class PPOConfig:
     norm_adv: bool = True  # normalise advantages per minibatch
     vf_coef: float = 0.5  # c_v: weight of the value loss
     ent_coef: float = 0.0  # c_e: weight of the entropy bonus
-    max_grad_norm: float = 0.5  # global gradient-norm clip
+    max_grad_norm: float = 0.5  # gradient-norm clip (per network with clip_grad="separate")
+    clip_grad: str = "separate"  # "separate": the policy's and the value's gradients are clipped each to
+    # max_grad_norm; "global": one norm over both (the textbook form: the value's gradient can starve the policy)
+    norm_reward: bool = False  # divide rewards by the running std of the discounted return (SB3's VecNormalize)
     target_kl: Optional[float] = None  # stop an epoch's updates early above this approx. KL
-    seed: int = 0  # seeds torch, numpy and the environments
+    seed: int = 0  # the run's one seed: every stream (init, actions, minibatches, env resets) comes from it (igrl_edu.seeding)
     network: NetworkConfig = field(default_factory=NetworkConfig)  # policy and value networks, obs_norm, device
 
     def __post_init__(self):
@@ -117,6 +142,8 @@ class PPOConfig:
         check_real(self, "vf_coef", 0.0)
         check_real(self, "ent_coef", 0.0)
         check_real(self, "max_grad_norm", 0.0, low_open=True)
+        check_choice(self, "clip_grad", CLIP_GRAD_MODES)
+        check_bool(self, "norm_reward")
         check_real(self, "target_kl", 0.0, low_open=True, optional=True)
         check_seed(self)
         check_instance(self, "network", NetworkConfig)
@@ -180,10 +207,13 @@ def update(
     policy receives no gradient and stays where it is. ``extra_loss``, when given, is added to
     each minimised loss while the policy trains (guided_ppo.py); it may draw from ``generator``.
 
-    Returns the mean over minibatches of policy_loss, value_loss, entropy, approx_kl, clip_frac.
+    Returns the mean over minibatches of policy_loss, value_loss, entropy, approx_kl, clip_frac,
+    and of the gradients' norms before clipping and the clip factors (``GRAD_KEYS``).
     """
-    params = [p for group in optimizer.param_groups for p in group["params"]]
-    sums, count = dict.fromkeys(STAT_KEYS, 0.0), 0
+    trained = {id(p) for group in optimizer.param_groups for p in group["params"]}
+    policy_params = [p for p in policy.parameters() if id(p) in trained]
+    value_params = [p for p in value_fn.parameters() if id(p) in trained]
+    sums, count = dict.fromkeys(STAT_KEYS + GRAD_KEYS, 0.0), 0
     for _ in range(config.update_epochs):
         perm = torch.randperm(len(batch), generator=generator)
         kls = []
@@ -194,11 +224,11 @@ def update(
                 loss = loss + extra_loss(policy, minibatch, generator)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            clip_grad_norm(params, config.max_grad_norm)
+            grads = clip_gradients(policy_params, value_params, config.max_grad_norm, config.clip_grad)
             optimizer.step()
             with torch.no_grad():
-                stats = torch.stack([out[key] for key in STAT_KEYS]).tolist()  # one conversion, not five
-            for key, value in zip(STAT_KEYS, stats):
+                stats = torch.stack([out[key] for key in STAT_KEYS] + list(grads)).tolist()  # one conversion
+            for key, value in zip(STAT_KEYS + GRAD_KEYS, stats):
                 sums[key] += value
             count += 1
             kls.append(stats[STAT_KEYS.index("approx_kl")])
@@ -209,6 +239,8 @@ def update(
 
 #: The per-minibatch diagnostics that ``update`` averages.
 STAT_KEYS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
+#: The gradients' norms before clipping and what clipping multiplied them by (``clip_gradients``), also averaged.
+GRAD_KEYS = ("policy_grad_norm", "value_grad_norm", "policy_clip_factor", "value_clip_factor")
 
 
 def actor_lr_factor(rl_epoch: int, warmup_epochs: int) -> float:
@@ -225,19 +257,27 @@ def actor_lr_factor(rl_epoch: int, warmup_epochs: int) -> float:
 
 
 @torch.no_grad()
-def clip_grad_norm(params: list, max_norm: float) -> None:
-    """Scale the gradients so that their global norm is at most ``max_norm``, in place.
+def clip_gradients(policy_params: list, value_params: list, max_norm: float, mode: str = "separate") -> tuple:
+    """Clip the gradients in place; return (||g_pi||, ||g_V||, c_pi, c_V), the norms before clipping and the factors.
 
-    g <- g * min(1, max_norm / (||g|| + 1e-6)), ||g|| the norm of all gradients as one vector.
-    The arithmetic of ``torch.nn.utils.clip_grad_norm_(params, max_norm, foreach=True)`` (the
-    norm of the per-tensor norms), without its argument handling, which costs more than the
-    arithmetic for small networks. Parameters without a gradient are skipped.
+    "separate": g_pi <- c_pi g_pi with c_pi = min(1, max_norm / ||g_pi||), and the same for V on its own.
+    "global": both <- c g with c = min(1, max_norm / sqrt(||g_pi||^2 + ||g_V||^2)) (``torch.nn.utils.clip_grad_norm_`` of all).
+
+    Why separate: the value loss grows with the square of the returns' scale, the policy loss does
+    not (its advantages are normalised). With one global norm a large return scale (IBRL's eq. (6)
+    bonus with a narrow pi_IL is ~10^4 per step) makes c ~ 10^-6, and the policy's gradient, multiplied
+    by the same c, falls below Adam's eps: the policy stops moving while the losses look fine.
     """
-    grads = [p.grad for p in params if p.grad is not None]
-    if not grads:
-        return
-    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
-    torch._foreach_mul_(grads, torch.clamp(max_norm / (total + 1e-6), max=1.0))
+    norm_pi, norm_v = grad_norm(policy_params), grad_norm(value_params)
+    if mode == "global":
+        c_pi = c_v = clip_factor(torch.sqrt(norm_pi**2 + norm_v**2), max_norm)
+    else:
+        c_pi, c_v = clip_factor(norm_pi, max_norm), clip_factor(norm_v, max_norm)
+    for params, c in ((policy_params, c_pi), (value_params, c_v)):
+        grads = [p.grad for p in params if p.grad is not None]
+        if grads:
+            torch._foreach_mul_(grads, c)
+    return norm_pi, norm_v, c_pi, c_v
 
 
 def train(
@@ -287,8 +327,12 @@ def train(
         ``TrainResult`` with ``history`` rows holding: epoch, phase ("value_warmup" or "rl"),
         env_steps, reward_per_step (mean env reward), bonus_per_step, episode_return, episodes,
         mean_action (clipped mu, averaged over the epoch's states), policy_std, policy_loss,
-        value_loss, entropy, approx_kl, clip_frac, lr (the critic's eta), actor_lr, wall_time (s
-        since the start), and what ``update_fn`` returns besides.
+        value_loss, entropy, approx_kl, clip_frac, policy_grad_norm and value_grad_norm (before
+        clipping) and policy_clip_factor and value_clip_factor (what clipping multiplied them by;
+        means over the epoch's minibatches), policy_step (|theta_{k+1} - theta_k|, how far the
+        epoch's update moved the policy's parameters), reward_scale (what the rewards were divided
+        by: 1 without ``norm_reward``), lr (the critic's eta), actor_lr, wall_time (s since the
+        start), and what ``update_fn`` returns besides.
     """
     check_config(config, PPOConfig, "ppo.train",
                  "; IBRL and RRI have their own trainers (ibrl.train, rri.train)" if hasattr(config, "ppo") else "")
@@ -313,7 +357,7 @@ def train(
     optimizer = torch.optim.Adam([g for g in groups if g["params"]], lr=config.lr, eps=1e-5, fused=True)
 
     runner = Runner(venv, policy.obs_norm, device)
-    runner.reset(seed=config.seed)
+    runner.reset(seed=reset_seeds(config.seed, "env_resets", venv.num_envs))  # one start per env, no seed shared
     # V(x_t), log pi(a_t|x_t) and clip(mu(x_t)): computed by the buffer after each epoch, in one pass
     actor = PolicyActor(policy, log_probs=False)
     keep_env_obs = reward_bonus is not None and policy.obs_norm is not None  # pi_IL reads raw observations
@@ -322,12 +366,16 @@ def train(
     total_epochs = value_warmup_epochs + config.epochs
     result = TrainResult(policy=policy, config=config, value_fn=value_fn)
     modules = {"policy": policy, "value_fn": value_fn}
+    scale = ReturnScale(venv.num_envs, config.gamma) if config.norm_reward else None
     first_epoch = 0
     if resume is not None:
         first_epoch = checkpoint.restore(resume, modules, optimizer, gen, runner)
         result.history = checkpoint.from_saveable(resume["history"])
+        if scale is not None:
+            scale.load_state_dict(checkpoint.from_saveable(resume["extra"])["return_scale"])
+    extra = lambda: {} if scale is None else {"return_scale": scale.state_dict()}  # noqa: E731
     start = time.perf_counter() - (result.history[-1]["wall_time"] if result.history else 0.0)
-    result.checkpoint = checkpoint.snapshot(first_epoch, modules, optimizer, gen, runner, result.history)
+    result.checkpoint = checkpoint.snapshot(first_epoch, modules, optimizer, gen, runner, result.history, extra())
 
     with keep_on_interrupt(result):
         for k in progress(total_epochs, desc, quiet, first_epoch):
@@ -349,13 +397,18 @@ def train(
                     flat = reward_bonus(env_obs.flatten(0, 1), roll.act.flatten(0, 1), roll.logp.flatten())
                 bonus = flat.reshape(rew.shape).cpu()
                 rew = rew + bonus
+            if scale is not None:  # r_t / std(R): the value's targets of order 1 whatever the reward's units
+                rew = scale(rew, roll.done)
             # eq. (4) / GAE: advantages and value targets
             adv = advantage_fn(rew, roll.val, roll.next_val, roll.terminated, roll.truncated, config.gamma, config.gae_lambda)
             ret = adv + roll.val
             # Algorithm 2, lines 9-10, as PPO does them: minibatch epochs of ascent on eq. (5)
             batch = Batch(roll.obs.flatten(0, 1), roll.act.flatten(0, 1), roll.logp.flatten(), adv.flatten(), ret.flatten())
+            theta = torch.nn.utils.parameters_to_vector(policy.parameters()).detach().clone()
             stats = update_fn(policy, value_fn, optimizer, batch.to(device), config, gen, surrogate_fn,
                               train_policy=not warming_up)
+            with torch.no_grad():  # how far this epoch's update moved pi_theta: |theta_{k+1} - theta_k|
+                policy_step = float((torch.nn.utils.parameters_to_vector(policy.parameters()) - theta).norm())
             result.history.append({
                 "epoch": k,
                 "phase": result.stage,
@@ -367,11 +420,13 @@ def train(
                 "mean_action": roll.mean_action.flatten(0, 1).mean(0).tolist(),
                 "policy_std": policy.std.tolist(),
                 **stats,
+                "policy_step": policy_step,
+                "reward_scale": 1.0 if scale is None else scale.scale,
                 "lr": lr,
                 "actor_lr": actor_lr,
                 "wall_time": time.perf_counter() - start,
             })
-            result.checkpoint = checkpoint.snapshot(k + 1, modules, optimizer, gen, runner, result.history)
+            result.checkpoint = checkpoint.snapshot(k + 1, modules, optimizer, gen, runner, result.history, extra())
         result.stage = None
     if result.interrupted:  # the policy and value after the last finished epoch, as the history says
         checkpoint.restore_weights(result.checkpoint, modules)
