@@ -176,7 +176,7 @@ def test_every_method_runs_and_counts_what_it_used(tiny_runs):
     assert tiny_runs["dagger"]["expert_labels"] == TINY.demos.pairs + steps
     assert tiny_runs["dagger"]["env_steps"] == steps
     assert tiny_runs["ppo"]["expert_labels"] == 0
-    rl = [m for m in TINY.methods if m not in ("bc", "dagger")]
+    rl = [m for m in TINY.methods if m not in ("bc", "dagger", "dagger_geometric")]
     assert {tiny_runs[m]["env_steps"] for m in rl} == {TINY.env_steps}  # the same budget for every RL method
     for m in rl:
         assert [p["env_steps"] for p in tiny_runs[m]["curve"]] == [0, 400, 600]
@@ -288,7 +288,7 @@ def test_igrl_reproduce_pixels_writes_its_summary_figures_and_section(tiny_runs,
 
     tasks = driver.tasks_for(("pixels",), 2, "tiny")
     assert {t.method for t in tasks} == set(TINY.methods) and len(tasks) == 2 * len(TINY.methods)
-    assert tasks[-1].method in ("bc", "dagger")  # the RL runs start first
+    assert tasks[-1].method in ("bc", "dagger", "dagger_geometric")  # the RL runs start first
 
     def from_the_fixture(task):  # the tiny runs, not run again
         return {**copy.deepcopy(tiny_runs[task.method]), "seed": task.seed, "experiment": task.experiment}

@@ -3,7 +3,9 @@
 A ``PixelPreset`` holds the algorithm configs every method shares (``imitation``: Algorithm 1
 for every clone and DAgger re-fit; ``dagger``; ``ppo``: the RL run of PPO, RRI and IBRL; ``rri``
 and ``ibrl``, built on that same PPO run) and the task's, data's and evaluation's settings. The
-configs carry seed 0 and the CPU; a run sets its own (``experiment.seeded``).
+configs carry seed 0 and the CPU; a run sets its own (``experiment.seeded``). The methods past
+the paper (``GUIDED_METHODS``, module ``guided``) read ``guided``, ``calibration``,
+``dagger_beta_decay`` and the sigma_IL sweep's ``sigma_sweep``.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ from typing import Callable, Optional
 
 from igrl_edu.algorithms.config import NetworkConfig
 from igrl_edu.algorithms.dagger import DAggerConfig
+from igrl_edu.algorithms.guided_ppo import GuidedPPOConfig
 from igrl_edu.algorithms.ibrl import IBRLConfig
 from igrl_edu.algorithms.imitation import ImitationConfig
 from igrl_edu.algorithms.ppo import PPOConfig
@@ -27,6 +30,12 @@ from igrl_edu.experiments.lane_task import ALL_SPAWNS, DemoSpec
 
 #: The methods of every preset, in table order (the lambda sweep's ``ibrl_<lam>`` follow: ``methods``).
 BASE_METHODS = ("bc", "dagger", "ppo", "rri", "rri_frozen", "ibrl")
+#: The methods past the paper, after the lambda sweep (``guided``): DAgger with the geometric beta, IBRL
+#: with a calibrated sigma_IL, and guided PPO (DAPG's demonstrations, Kickstarting's teacher), all from one clone.
+DAGGER_GEOMETRIC, IBRL_CALIBRATED = "dagger_geometric", "ibrl_calibrated"
+GUIDED_METHODS = (DAGGER_GEOMETRIC, IBRL_CALIBRATED, "guided_dapg", "guided_kickstart")
+#: The name prefix of the sigma_IL sweep's methods: ``ibrl_sigma0.2`` is IBRL with sigma_IL = 0.2 (a study of its own).
+SIGMA_PREFIX = "ibrl_sigma"
 #: The metrics of every evaluation (``driving.LaneEvaluation``'s), route completion first: the score.
 METRICS = ("route_completion", "success_rate", "on_road_rate", "mean_distance", "reward_per_step", "mean_abs_offset")
 #: Rough CPU seconds per env step of collection or evaluation (camera frames, the CNN's forward).
@@ -41,13 +50,16 @@ def rl_configs(ppo: PPOConfig, rri_warmup_epochs: int = 3, rri_init_log_std: flo
     gives sigma ~ 0.6 to explore). ``rri``: RRI from the clone (pi_RRI, Sec. 3.2): of the K epochs,
     the first ``rri_warmup_epochs`` train only the critic, and log sigma is reset from the
     clone's fitted ~0.05 to ``rri_init_log_std`` (sigma ~ 0.22) to explore. ``ibrl``: IBRL with
-    lambda = ``bonus_lambda`` (pi_IBRL, eq. 6; paper: 0.05).
+    lambda = ``bonus_lambda`` (pi_IBRL, eq. 6; paper: 0.05). ``guided``: guided PPO from the clone,
+    its log sigma reset as RRI's, with DAPG's reference schedule lambda_k = 1 * 0.95^k (no critic
+    warm-up: the guide term holds the actor near the clone while the critic learns).
     """
     return {
         "ppo": ppo,
         "rri": RRIConfig(ppo=dataclasses.replace(ppo, epochs=ppo.epochs - rri_warmup_epochs),
                          value_warmup_epochs=rri_warmup_epochs, init_log_std=rri_init_log_std),
         "ibrl": IBRLConfig(ppo=ppo, bonus_lambda=bonus_lambda),
+        "guided": GuidedPPOConfig(ppo=ppo, guide_coef=1.0, guide_decay=0.95, init_log_std=rri_init_log_std),
     }
 
 
@@ -92,6 +104,13 @@ class PixelPreset:
     ibrl: IBRLConfig = _PAPER_RL["ibrl"]  # IBRL: that run on the eq. (6) reward
     lambda_sweep: tuple = (5e-4, 5e-6)  # further lambdas, decades below 0.05: with the clone's fitted
     # sigma (0.001 on the brake, fit_std's floor) the bonus at 0.05 is ~10^4 times the lane reward
+    # -- past the paper (module guided)
+    guided: GuidedPPOConfig = _PAPER_RL["guided"]  # guided PPO (guided_dapg, guided_kickstart): that run plus
+    # the decaying forward-KL term, from the clone
+    calibration: DemoSpec = DemoSpec(3, (3, 6, 9))  # held-out clean expert episodes from spawn points the
+    # clone never saw: ibrl_calibrated's rule measures the clone's residual on them (their labels are counted)
+    dagger_beta_decay: float = 0.5  # p of dagger_geometric's beta_i = p^i (Ross et al.'s second schedule)
+    sigma_sweep: tuple = (0.05, 0.1, 0.2, 0.4)  # sigma_IL of IBRL's sweep (``study_methods``: not the comparison)
     # -- evaluation
     eval_spawn_indices: tuple = ALL_SPAWNS  # evaluation episodes start at each of these spawn points ...
     eval_repeats: int = 1  # ... this many times, each start's initial speed from the seed's evaluation stream
@@ -104,6 +123,7 @@ class PixelPreset:
     def __post_init__(self):
         object.__setattr__(self, "image_shape", tuple(int(d) for d in self.image_shape))
         object.__setattr__(self, "lambda_sweep", tuple(float(v) for v in self.lambda_sweep))
+        object.__setattr__(self, "sigma_sweep", tuple(float(v) for v in self.sigma_sweep))
         if self.dagger.imitation != self.imitation:
             raise ValueError("PixelPreset.dagger.imitation must be PixelPreset.imitation (DAgger re-fits as every clone is fitted)")
         if self.ppo.network.arch != self.imitation.network.arch:
@@ -120,6 +140,12 @@ class PixelPreset:
             raise ValueError("PixelPreset.bc_sizes must include demos (the clone pi_IL is one point of the curve)")
         if self.ibrl.bonus_lambda in self.lambda_sweep:
             raise ValueError(f"PixelPreset.lambda_sweep repeats IBRL's bonus_lambda = {self.ibrl.bonus_lambda}")
+        if not all(v > 0 for v in self.sigma_sweep):
+            raise ValueError(f"PixelPreset.sigma_sweep: every sigma_IL must be > 0; got {self.sigma_sweep}")
+        if self.guided.ppo != self.ppo:
+            raise ValueError("PixelPreset.guided must run PPO's settings; build it with rl_configs(ppo)")
+        if not 0.0 < self.dagger_beta_decay < 1.0:
+            raise ValueError(f"PixelPreset.dagger_beta_decay must be in (0, 1); got {self.dagger_beta_decay}")
 
     @property
     def arch(self) -> str:
@@ -150,12 +176,28 @@ class PixelPreset:
 
     @property
     def methods(self) -> tuple:
-        return BASE_METHODS + tuple(ibrl_method(lam) for lam in self.lambda_sweep)
+        """The comparison's methods: the paper's, IBRL at each lambda of the sweep, then those past the paper."""
+        return BASE_METHODS + tuple(ibrl_method(lam) for lam in self.lambda_sweep) + GUIDED_METHODS
+
+    @property
+    def study_methods(self) -> tuple:
+        """The sigma_IL sweep's methods (``run_method`` runs them; ``igrl reproduce`` does not)."""
+        return tuple(sigma_method(s) for s in self.sigma_sweep)
 
 
 def ibrl_method(bonus_lambda: float) -> str:
     """The method name of IBRL with another lambda: ``ibrl_0.01``."""
     return f"ibrl_{bonus_lambda:g}"
+
+
+def sigma_method(sigma: float) -> str:
+    """The method name of IBRL with sigma_IL fixed at ``sigma``: ``ibrl_sigma0.2``."""
+    return f"{SIGMA_PREFIX}{sigma:g}"
+
+
+def sigma_of(method: str) -> Optional[float]:
+    """The sigma_IL of a sweep method (``ibrl_sigma0.2`` -> 0.2); None for every other method."""
+    return float(method[len(SIGMA_PREFIX):]) if method.startswith(SIGMA_PREFIX) else None
 
 
 def _small_cnn(config, **changes):
@@ -184,12 +226,13 @@ PRESETS = {
         bc_sizes=(DemoSpec(1, (0,)), DemoSpec(2, (0, 6))), imitation=_TINY_IMITATION,
         dagger=dagger_config(_TINY_IMITATION, rounds=1, cars=2, steps_per_car=30),
         **rl_configs(_small_cnn(PAPER_PPO, epochs=3, steps_per_epoch=200, num_envs=4, minibatch_size=100), rri_warmup_epochs=1),
-        lambda_sweep=(0.5,), eval_spawn_indices=(0, 6), eval_max_steps=30, eval_every=2, failure_frames=2),
+        lambda_sweep=(0.5,), calibration=DemoSpec(1, (6,)), sigma_sweep=(0.3,), eval_spawn_indices=(0, 6),
+        eval_max_steps=30, eval_every=2, failure_frames=2),
 }
 
 
 def methods(preset: PixelPreset) -> tuple:
-    """The methods of ``preset``: ``BASE_METHODS``, then IBRL at each lambda of the sweep."""
+    """The methods of ``preset``: ``BASE_METHODS``, IBRL at each lambda of the sweep, then ``GUIDED_METHODS``."""
     return preset.methods
 
 
@@ -201,7 +244,7 @@ def estimated_seconds(method: str, preset: PixelPreset) -> float:
     clone = preset.demos.pairs * (step + il_epochs * sample)
     if method == "bc":
         return sum(s.pairs * (step + il_epochs * sample) + evaluation for s in preset.bc_sizes)
-    if method == "dagger":
+    if method in ("dagger", DAGGER_GEOMETRIC):
         per_round = dagger.steps_per_round
         data = [preset.demos.pairs + i * per_round for i in range(dagger.rounds + 1)]
         return sum(n * il_epochs * sample + per_round * step + evaluation for n in data)
@@ -224,7 +267,10 @@ def preset_values(preset: PixelPreset) -> dict:
         "update_epochs": ppo.update_epochs, "minibatch_size": ppo.minibatch_size,
         "ppo_init_log_std": ppo.network.init_log_std, "rri_init_log_std": rri.init_log_std,
         "rri_value_warmup_epochs": rri.value_warmup_epochs, "bonus_lambda": preset.ibrl.bonus_lambda,
-        "lambda_sweep": preset.lambda_sweep, "eval_spawn_indices": preset.eval_spawn_indices,
+        "lambda_sweep": preset.lambda_sweep, "guided_coef": preset.guided.guide_coef,
+        "guided_decay": preset.guided.guide_decay, "guided_init_log_std": preset.guided.init_log_std,
+        "calibration": dataclasses.asdict(preset.calibration), "dagger_beta_decay": preset.dagger_beta_decay,
+        "sigma_sweep": preset.sigma_sweep, "eval_spawn_indices": preset.eval_spawn_indices,
         "eval_repeats": preset.eval_repeats, "eval_max_steps": preset.eval_max_steps, "eval_every": preset.eval_every,
         "success_completion": SUCCESS_COMPLETION, "threshold": preset.threshold, "path_spawn": preset.path_spawn,
         "failure_frames": preset.failure_frames, "env_steps": preset.env_steps, "methods": list(preset.methods),

@@ -12,7 +12,7 @@ from typing import Optional
 import numpy as np
 
 from igrl_edu.experiments.driving import RATES
-from igrl_edu.experiments.from_pixels.preset import METRICS, PRESETS, preset_values
+from igrl_edu.experiments.from_pixels.preset import METRICS, PRESETS, preset_values, sigma_of
 from igrl_edu.experiments.from_pixels.runs import TRAIN_KEYS, expert_run
 from igrl_edu.experiments.reporting import compare, num, pair, rate_stat, stat, text
 from igrl_edu.experiments.stats import format_ci, intervals_separate, median_with_censored
@@ -25,6 +25,10 @@ BASE_LABELS = {
     "rri": "RRI, π_RRI",
     "rri_frozen": "RRI, convolutions frozen",
     "ibrl": "IBRL, π_IBRL",
+    "dagger_geometric": "DAgger, β_i = 0.5^i",
+    "ibrl_calibrated": "IBRL, σ_IL calibrated",
+    "guided_dapg": "Guided PPO, DAPG",
+    "guided_kickstart": "Guided PPO, Kickstarting",
 }
 #: What each method takes from the expert.
 USES = {
@@ -34,15 +38,22 @@ USES = {
     "rri": "the clone's weights (its frames, once), then the reward",
     "rri_frozen": "the clone's weights, its convolutions kept, then the reward",
     "ibrl": "the clone's density as a reward bonus (eq. 6), plus the reward",
+    "dagger_geometric": "as DAgger, the expert driving a share β_i of each round's steps",
+    "ibrl_calibrated": "the clone's mean with σ_IL from held-out expert episodes (DART rule), as a reward bonus",
+    "guided_dapg": "the clone's weights and its frames, a decaying behaviour-cloning term (forward KL)",
+    "guided_kickstart": "the clone's weights and the clone as teacher on the learner's states (forward KL)",
 }
 COLORS = {"bc": "tab:gray", "dagger": "tab:purple", "ppo": "tab:blue", "rri": "tab:green",
-          "rri_frozen": "tab:olive", "ibrl": "tab:orange"}
+          "rri_frozen": "tab:olive", "ibrl": "tab:orange", "dagger_geometric": "indigo",
+          "ibrl_calibrated": "darkgoldenrod", "guided_dapg": "teal", "guided_kickstart": "crimson"}
 SWEEP_COLORS = ("tab:red", "tab:brown", "tab:pink", "tab:cyan")
 
 
 def label(method: str, bonus_lambda: Optional[float] = None) -> str:
     if method in BASE_LABELS:
         return BASE_LABELS[method] + (f" (λ = {bonus_lambda:g})" if method == "ibrl" and bonus_lambda else "")
+    if sigma_of(method) is not None:
+        return f"IBRL (σ_IL = {sigma_of(method):g})"
     return f"IBRL (λ = {float(method.split('_', 1)[1]):g})"
 
 
@@ -107,6 +118,9 @@ def summarise(runs: list, settings: dict, seeds: int, machine: dict, expert: Opt
         entry["failure_frames"] = None if shown is None else {**shown["failure"], "seed": shown["seed"]}
         if first.get("bonus_lambda") is not None:
             entry["bonus_lambda"] = first["bonus_lambda"]
+        for key in ("sigma_il", "held_out_residual", "sigma_dart", "guide_weight"):  # the methods past the paper
+            if key in first:
+                entry[key] = [r[key] for r in rs]
         for key in (f"train_{k}" for k in TRAIN_KEYS):
             if key in first:
                 entry[key] = [r[key] for r in rs]
@@ -207,7 +221,7 @@ def section(summary: dict) -> str:
     for method, e in m.items():
         if method == "bc":
             reach = "– (no RL)"
-        elif method == "dagger":
+        elif method in ("dagger", "dagger_geometric"):
             reach = _reach_text(e["labels_to_threshold"], " labels") + f" within {st['dagger_rounds']} rounds"
         else:
             reach = _reach_text(e["steps_to_threshold"])
@@ -273,7 +287,8 @@ def findings(summary: dict) -> list:
     if "rri" in m and "rri_frozen" in m:
         out.append("Freezing the convolutions (Sec. 6.1): " + compare(
             "frozen RRI", m["rri_frozen"]["route_completion"], "RRI", m["rri"]["route_completion"], score, seeds, 2))
-    sweep = sorted((e["bonus_lambda"], k) for k, e in m.items() if e.get("bonus_lambda") is not None)
+    sweep = sorted((e["bonus_lambda"], k) for k, e in m.items()
+                   if e.get("bonus_lambda") is not None and "sigma_il" not in e)  # the paper-form IBRL at each lambda
     if len(sweep) > 1:
         cells = "; ".join(f"λ = {lam:g}: route completion {_ci(m[k]['route_completion'])}, distance "
                           f"{_ci(m[k]['mean_distance'], 1)} m" for lam, k in sweep)
@@ -305,6 +320,7 @@ def findings(summary: dict) -> list:
             out.append(f"{e['label']} keeps to the road without getting far: it stayed on the road in "
                        f"{_ci(e['on_road_rate'])} of the episodes but completed {_ci(e['route_completion'])} of the "
                        "route (its cars stop or crawl): not a success.")
+    out += _past_the_paper(summary)
     out += _aims(summary)
     spawns = [k for _ in range(st["eval_repeats"]) for k in st["eval_spawn_indices"]]  # the order of the episodes
     where = []
@@ -323,6 +339,27 @@ def findings(summary: dict) -> list:
                           for e in fails)
         out.append(f"Where cars leave the road (the first such episode of one seed's final evaluation; its last "
                    f"frames, as the policy saw them, are in `pixels/camera.png`): {where}.")
+    return out
+
+
+def _past_the_paper(summary: dict) -> list:
+    """Sentences on the methods past the paper, each against the method it changes (computed from the summary)."""
+    m, seeds = summary["methods"], summary["seeds"]
+    score, out = "route completion", []
+    if "ibrl_calibrated" in m:
+        e = m["ibrl_calibrated"]
+        sigma = np.asarray(e["sigma_il"], dtype=float)  # (seeds, A)
+        out.append(f"The calibrated σ_IL (per component, mean over seeds): {', '.join(f'{v:.3f}' for v in sigma.mean(0))} "
+                   f"(range {sigma.min():.3f}–{sigma.max():.3f}), from the clone's held-out residual "
+                   f"{', '.join(f'{v:.3f}' for v in np.mean(e['held_out_residual'], axis=0))} and σ_DART "
+                   f"{np.mean(e['sigma_dart']):.3f}.")
+    pairs = [("ibrl_calibrated", "ibrl"), ("ibrl_calibrated", "ppo"), ("guided_dapg", "ppo"), ("guided_dapg", "rri"),
+             ("guided_kickstart", "ppo"), ("guided_kickstart", "rri"), ("dagger_geometric", "dagger"),
+             ("dagger_geometric", "bc")]
+    for a, b in pairs:
+        if a in m and b in m:
+            out.append(f"{m[a]['label']} against {m[b]['label']}: " + compare(
+                m[a]["label"], m[a]["route_completion"], m[b]["label"], m[b]["route_completion"], score, seeds, 2))
     return out
 
 

@@ -21,6 +21,8 @@ task-performance metrics, as well as convergence rates". Images made it "weeks, 
   ``rri_frozen``  RRI with the convolutional layers kept at the clone's weights (Sec. 6.1)
   ``ibrl``        PPO on r + lambda log(pi_IL / pi_theta), lambda = 0.05 (pi_IBRL, eq. 6)
   ``ibrl_<lam>``  the same with another lambda (the paper: "quite sensitive")
+  past the paper  ``dagger_geometric``, ``ibrl_calibrated``, ``guided_dapg``,
+                  ``guided_kickstart``, and the sigma_IL sweep's ``ibrl_sigma<s>``: module ``guided``
   ==============  =========================================================================
 
   Every RL method gets the same CNN and the same env-step budget; RRI's critic warm-up is
@@ -58,7 +60,8 @@ from igrl_edu.envs.experts import LaneExpert, lane_experts
 from igrl_edu.envs.wrappers import newest_frame
 from igrl_edu.experiments.driving import LaneEvaluation, drive_many, evaluation_starts, expert_routes
 from igrl_edu.experiments.experiment import seeded
-from igrl_edu.experiments.from_pixels.preset import METRICS, PixelPreset
+from igrl_edu.experiments.from_pixels import guided
+from igrl_edu.experiments.from_pixels.preset import DAGGER_GEOMETRIC, IBRL_CALIBRATED, METRICS, PixelPreset, sigma_of
 from igrl_edu.experiments.lane_task import DemoSpec, one_env_per_start
 from igrl_edu.policies import GaussianPolicy
 
@@ -189,14 +192,18 @@ def run_method(method: str, seed: int, preset: PixelPreset, device: str = "cpu",
     evaluation with route completion >= threshold; None if never: censored at the budget),
     ``path`` (the car's xy from ``path_spawn`` in the final evaluation), ``failure`` (the camera
     frames of the final evaluation's first episode that left the road, or None), ``policy_std``,
-    RL methods' per-epoch training diagnostics, ``wall_time`` and ``cpu_time`` (s).
+    RL methods' per-epoch training diagnostics, ``wall_time`` and ``cpu_time`` (s). The methods past
+    the paper (``guided``) add theirs: ``sigma_il`` (and the calibrated rule's ``held_out_residual``
+    and ``sigma_dart``) for IBRL, ``guide``, ``guide_weight`` and ``guide_loss`` for guided PPO.
+
+    ``method``: one of ``preset.methods`` (the comparison) or ``preset.study_methods`` (the sigma_IL sweep).
     """
-    if method not in preset.methods:
-        raise ValueError(f"method must be one of {preset.methods}; got {method!r}")
+    if method not in preset.methods + preset.study_methods:
+        raise ValueError(f"method must be one of {preset.methods + preset.study_methods}; got {method!r}")
     resolve_device(device)
     start, cpu_start = time.perf_counter(), time.process_time()
     pi_il = clone(preset.demos, preset, seed, device) if method != "ppo" else None
-    labels = preset.demos.pairs
+    labels = preset.demos.pairs + guided.extra_labels(method, preset)
     env_steps, extra = 0, {}
     if method == "bc":
         policy = pi_il
@@ -205,8 +212,8 @@ def run_method(method: str, seed: int, preset: PixelPreset, device: str = "cpu",
             p = pi_il if spec == preset.demos else clone(spec, preset, seed, device)
             curve.append({"expert_labels": spec.pairs, "env_steps": 0, "episodes": spec.n_episodes,
                           "spawn_points": list(spec.spawn_points), **_metrics(p, preset, seed)})
-    elif method == "dagger":
-        policy, curve, env_steps, labels = _dagger(pi_il, preset, seed, device)
+    elif method in ("dagger", DAGGER_GEOMETRIC):
+        policy, curve, env_steps, labels = _dagger(pi_il, preset, seed, device, method)
     else:
         policy, curve, extra = _rl(method, pi_il, preset, seed, device, quiet)
         env_steps = preset.env_steps
@@ -242,9 +249,11 @@ def _metrics(policy, preset: PixelPreset, seed: int) -> dict:
     return {k: metrics[k] for k in METRICS}
 
 
-def _dagger(pi_il, preset: PixelPreset, seed: int, device: str):
-    """DAgger from pi_IL's expert frames: the preset's ``dagger`` rounds of whole episodes from random starts."""
-    config = dataclasses.replace(preset.dagger, imitation=seeded(preset.dagger.imitation, seed, device), seed=seed)
+def _dagger(pi_il, preset: PixelPreset, seed: int, device: str, method: str = "dagger"):
+    """DAgger from pi_IL's expert frames: the preset's ``dagger`` rounds of whole episodes from random starts
+    (``dagger_geometric``: the same rounds with beta_i = p^i, ``guided.dagger_config``)."""
+    base = guided.dagger_config(preset, method)
+    config = dataclasses.replace(base, imitation=seeded(base.imitation, seed, device), seed=seed)
     n = config.num_envs
     venv = training_env(preset, n)
     try:
@@ -275,12 +284,16 @@ TRAIN_KEYS = ("reward_per_step", "bonus_per_step", "episode_return", "approx_kl"
 
 
 def _rl(method: str, pi_il, preset: PixelPreset, seed: int, device: str, quiet: bool):
-    """One RL run with its learning curve: PPO from scratch, RRI (frozen or not) or IBRL."""
+    """One RL run with its learning curve: PPO from scratch, RRI (frozen or not), IBRL, or a method of ``guided``."""
     hook = EvaluateEvery(preset, preset.ppo.epochs, seed)
     venv = training_env(preset, preset.ppo.num_envs)
     lam = bonus_lambda(method, preset)
+    more = {}
     try:
-        if method == "ppo":
+        if guided.is_guided_rl(method, preset):
+            result, more = guided.train_rl(method, venv, pi_il, expert_frames(preset.demos, preset, seed), preset,
+                                           seed, device, quiet, hook)
+        elif method == "ppo":
             result = ppo.train(venv, ppo_config(preset, seed, device), quiet=quiet, desc="PPO", update_fn=hook)
         elif method in ("rri", "rri_frozen"):
             config = dataclasses.replace(preset.rri, ppo=seeded(preset.rri.ppo, seed, device),
@@ -296,13 +309,15 @@ def _rl(method: str, pi_il, preset: PixelPreset, seed: int, device: str, quiet: 
         "bonus_lambda": lam,
         **{f"train_{key}": [_num(h.get(key)) for h in history] for key in TRAIN_KEYS},
         "interrupted": result.interrupted,
+        **more,
     }
     return result.policy, hook.points, extra
 
 
 def bonus_lambda(method: str, preset: PixelPreset) -> Optional[float]:
-    """The lambda of an IBRL method (``ibrl``: the preset's; ``ibrl_<lam>``: lam); None for the others."""
-    if method == "ibrl":
+    """The lambda of an IBRL method (``ibrl``, ``ibrl_calibrated``, ``ibrl_sigma<s>``: the preset's;
+    ``ibrl_<lam>``: lam); None for the others."""
+    if method in ("ibrl", IBRL_CALIBRATED) or sigma_of(method) is not None:
         return preset.ibrl.bonus_lambda
     return float(method.split("_", 1)[1]) if method.startswith("ibrl_") else None
 
