@@ -11,6 +11,7 @@ that only add methods) writes the report from every saved task.
     OMP_NUM_THREADS=1 python tools/run_tasks.py --methods ibrl_calibrated guided_dapg --seeds 10 --out DIR
     OMP_NUM_THREADS=1 python tools/run_tasks.py --sigma-sweep --seeds 5 --out DIR-sigma
     python tools/run_tasks.py --sigma-sweep --seeds 5 --out DIR-sigma --summarise [--calibrated DIR]
+    python tools/run_tasks.py --methods ppo ibrl_calibrated --seeds 10 --out DIR --table [OTHER_DIR ...]
 """
 from __future__ import annotations
 
@@ -40,7 +41,9 @@ def run(tasks: list, out: str, workers: int) -> None:
     todo = [t for t in tasks if store.load(t) is None]
     print(f"{len(tasks) - len(todo)} of {len(tasks)} tasks already in {store.tasks_dir}; running {len(todo)} "
           f"on {workers} worker(s)", flush=True)
-    todo.sort(key=lambda t: (-driver.estimated_seconds(t), t.method, t.seed))
+    # seed after seed, the methods in the order given: a run cut short leaves the first seeds of every method
+    order = {m: i for i, m in enumerate(dict.fromkeys(t.method for t in tasks))}
+    todo.sort(key=lambda t: (t.seed, order[t.method]))
     start = time.perf_counter()
     with futures.ProcessPoolExecutor(workers, initializer=_init_worker) as pool:
         running = {pool.submit(driver.run_task, t): t for t in todo}
@@ -84,6 +87,61 @@ def sweep_table(out: str, preset_name: str, seeds: int, calibrated: str = None) 
     return "\n".join(lines)
 
 
+def _first(curve: list, threshold: float, key: str = "env_steps"):
+    """``key`` at the first evaluation with route completion >= threshold; None if never (censored)."""
+    return next((p[key] for p in curve if p["route_completion"] >= threshold), None)
+
+
+def _auc(curve: list) -> float:
+    """Area under route completion against env steps (trapezoids), over the budget: 1 = complete from the start."""
+    x = np.array([p["env_steps"] for p in curve], dtype=float)
+    y = np.array([p["route_completion"] for p in curve], dtype=float)
+    return float(np.trapezoid(y, x) / x[-1]) if len(x) > 1 and x[-1] > 0 else float("nan")
+
+
+def rows(dirs: list, methods: list, preset_name: str, seeds: int) -> str:
+    """Markdown rows of ``methods`` from the tasks saved in ``dirs``: route completion (mean and 95 % t-interval
+    clipped to [0, 1]), success, stayed on road, env steps to route completion 0.5 and 0.9 (median over seeds, a
+    seed that never got there counted as later than the budget: "> budget" when the median is censored), area
+    under the learning curve, expert labels."""
+    from igrl_edu.experiments.stats import median_with_censored, rate_ci
+
+    lines = ["| method | seeds | expert labels | route completion | success | stayed on road | env steps to 0.5 | "
+             "env steps to 0.9 | area under the curve |", "|---|---|---|---|---|---|---|---|---|"]
+    stores = [ResultStore(d) for d in dirs]
+    for method in methods:
+        rs = []
+        for k in range(seeds):
+            task = driver.Task("pixels", method, k, preset_name)
+            found = next((r for r in (st.load(task) for st in stores) if r is not None), None)
+            if found is not None:
+                rs.append(found)
+        if not rs:
+            lines.append(f"| {method} | 0 | | not run | | | | | |")
+            continue
+
+        def rate(key):
+            m, lo, hi = rate_ci(np.array([r[key] for r in rs], dtype=float))
+            return f"{m:.2f} [{lo:.2f}, {hi:.2f}]"
+
+        budget = max(p["env_steps"] for r in rs for p in r["curve"])
+
+        def steps(th):
+            if budget == 0:
+                return "–"
+            per = [_first(r["curve"], th) for r in rs]
+            med = median_with_censored(per)
+            hit = sum(v is not None for v in per)
+            return (f"{med:,.0f}" if med is not None else f"> {budget:,}") + f" ({hit}/{len(rs)})"
+
+        auc = [_auc(r["curve"]) for r in rs]
+        auc_cell = "–" if budget == 0 else format_ci(*map(float, mean_ci(np.array(auc))), 2)
+        lines.append(f"| {method} | {len(rs)} | {np.mean([r['expert_labels'] for r in rs]):,.0f} | "
+                     f"{rate('route_completion')} | {rate('success_rate')} | {rate('on_road_rate')} | {steps(0.5)} | "
+                     f"{steps(0.9)} | {auc_cell} |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--experiment", default="pixels")
@@ -97,7 +155,12 @@ def main(argv=None) -> int:
     parser.add_argument("--out", required=True)
     parser.add_argument("--summarise", action="store_true", help="print the sweep's table and stop")
     parser.add_argument("--calibrated", default=None, help="a folder with ibrl_calibrated's tasks (the rule's row)")
+    parser.add_argument("--table", nargs="*", default=None, metavar="DIR",
+                        help="print markdown rows of --methods from the tasks in --out and these folders, and stop")
     args = parser.parse_args(argv)
+    if args.table is not None:
+        print(rows([args.out] + list(args.table), list(args.methods), args.preset, args.seeds))
+        return 0
     if args.summarise:
         print(sweep_table(args.out, args.preset, args.seeds, args.calibrated))
         return 0
