@@ -4,7 +4,7 @@
 and runs only the tasks without one. This tool runs a chosen set of them the same way (the same
 ``driver.run_task``, the same file), so that they can be added to a folder whose other tasks
 ran elsewhere, or run a study whose methods are not the comparison's (the from-pixels sigma_IL
-sweep, ``PixelPreset.sigma_sweep``: IBRL with pi_IL's sigma fixed per run). A task already saved
+sweep, ``PixelPreset.sigma_sweep``, ``sigma_methods``: IBRL with pi_IL's sigma fixed per run). A task already saved
 in DIR is skipped. Then ``igrl reproduce`` on DIR (a folder of the same settings, or of settings
 that only add methods) writes the report from every saved task.
 
@@ -167,7 +167,7 @@ def main(argv=None) -> int:
     methods = list(args.methods)
     if args.sigma_sweep:
         preset = EXPERIMENTS[args.experiment].PRESETS[args.preset]
-        methods += list(preset.study_methods)
+        methods += list(preset.sigma_methods)
     if not methods:
         print("nothing to run: name --methods or --sigma-sweep", file=sys.stderr)
         return 2

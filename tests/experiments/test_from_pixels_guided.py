@@ -67,9 +67,10 @@ def test_sweep_method_names():
 
 def test_the_new_methods_are_in_the_comparison_and_the_sweep_is_not():
     quick = from_pixels.PRESETS["quick"]
-    assert set(GUIDED_METHODS) <= set(quick.methods)
+    assert set(GUIDED_METHODS) <= set(quick.methods) and quick.methods[-len(GUIDED_METHODS):] == GUIDED_METHODS
     assert not set(quick.study_methods) & set(quick.methods)
-    assert quick.study_methods == tuple(sigma_method(s) for s in quick.sigma_sweep) and len(quick.sigma_sweep) >= 3
+    assert quick.sigma_methods == tuple(sigma_method(s) for s in quick.sigma_sweep) and len(quick.sigma_sweep) >= 3
+    assert quick.study_methods == quick.sigma_methods + ("guided_kickstart",)
     geometric = guided.dagger_config(quick, "dagger_geometric")
     assert (geometric.beta, geometric.beta_decay) == ("geometric", quick.dagger_beta_decay)
     assert dataclasses.replace(geometric, beta=quick.dagger.beta, beta_decay=quick.dagger.beta_decay) == quick.dagger
@@ -112,7 +113,7 @@ def test_each_new_method_runs_end_to_end(method, tiny_clone):
 
 
 def test_the_report_names_the_new_methods():
-    for method in GUIDED_METHODS + ("ibrl_sigma0.2",):
+    for method in GUIDED_METHODS + ("guided_kickstart", "ibrl_sigma0.2"):
         assert report.label(method) and "λ = " not in report.label(method).split("(")[0]
         assert report.USES.get(method) or method.startswith("ibrl_sigma")
     assert report.label("ibrl_sigma0.2") == "IBRL (σ_IL = 0.2)"

@@ -23,7 +23,8 @@ change what is taken from it:
                      behaviour-cloning term -log pi_theta(a*|s) on the clone's own frames
                      (forward KL: bounded whatever the clone's sigma).
 ``guided_kickstart`` guided PPO, Kickstarting's form: the term is the cross-entropy of pi_theta
-                     under the clone pi_IL on the learner's own states.
+                     under the clone pi_IL on the learner's own states (``PixelPreset.extra_methods``:
+                     run by ``run_method``, not part of the comparison's budget).
 ``dagger_geometric`` DAgger with Ross et al.'s second schedule beta_i = p^i (p =
                      ``PixelPreset.dagger_beta_decay``): the expert drives part of each round.
 ==================  ===========================================================================

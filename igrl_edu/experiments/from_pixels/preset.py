@@ -33,7 +33,9 @@ BASE_METHODS = ("bc", "dagger", "ppo", "rri", "rri_frozen", "ibrl")
 #: The methods past the paper, after the lambda sweep (``guided``): DAgger with the geometric beta, IBRL
 #: with a calibrated sigma_IL, and guided PPO (DAPG's demonstrations, Kickstarting's teacher), all from one clone.
 DAGGER_GEOMETRIC, IBRL_CALIBRATED = "dagger_geometric", "ibrl_calibrated"
-GUIDED_METHODS = (DAGGER_GEOMETRIC, IBRL_CALIBRATED, "guided_dapg", "guided_kickstart")
+GUIDED_METHODS = (DAGGER_GEOMETRIC, IBRL_CALIBRATED, "guided_dapg")
+#: Built, tested and run by ``run_method``, but not in the comparison (``PixelPreset.extra_methods``).
+EXTRA_METHODS = ("guided_kickstart",)
 #: The name prefix of the sigma_IL sweep's methods: ``ibrl_sigma0.2`` is IBRL with sigma_IL = 0.2 (a study of its own).
 SIGMA_PREFIX = "ibrl_sigma"
 #: The metrics of every evaluation (``driving.LaneEvaluation``'s), route completion first: the score.
@@ -110,7 +112,9 @@ class PixelPreset:
     calibration: DemoSpec = DemoSpec(3, (3, 6, 9))  # held-out clean expert episodes from spawn points the
     # clone never saw: ibrl_calibrated's rule measures the clone's residual on them (their labels are counted)
     dagger_beta_decay: float = 0.5  # p of dagger_geometric's beta_i = p^i (Ross et al.'s second schedule)
-    sigma_sweep: tuple = (0.05, 0.1, 0.2, 0.4)  # sigma_IL of IBRL's sweep (``study_methods``: not the comparison)
+    sigma_sweep: tuple = (0.05, 0.1, 0.2, 0.4)  # sigma_IL of IBRL's sweep (``sigma_methods``: not the comparison)
+    extra_methods: tuple = EXTRA_METHODS  # methods run_method runs outside the comparison: Kickstarting's guided
+    # PPO (the quick comparison's CPU budget of 10 seeds did not cover it)
     # -- evaluation
     eval_spawn_indices: tuple = ALL_SPAWNS  # evaluation episodes start at each of these spawn points ...
     eval_repeats: int = 1  # ... this many times, each start's initial speed from the seed's evaluation stream
@@ -124,6 +128,9 @@ class PixelPreset:
         object.__setattr__(self, "image_shape", tuple(int(d) for d in self.image_shape))
         object.__setattr__(self, "lambda_sweep", tuple(float(v) for v in self.lambda_sweep))
         object.__setattr__(self, "sigma_sweep", tuple(float(v) for v in self.sigma_sweep))
+        object.__setattr__(self, "extra_methods", tuple(self.extra_methods))
+        if not set(self.extra_methods) <= set(EXTRA_METHODS):
+            raise ValueError(f"PixelPreset.extra_methods must be among {EXTRA_METHODS}; got {self.extra_methods}")
         if self.dagger.imitation != self.imitation:
             raise ValueError("PixelPreset.dagger.imitation must be PixelPreset.imitation (DAgger re-fits as every clone is fitted)")
         if self.ppo.network.arch != self.imitation.network.arch:
@@ -180,9 +187,14 @@ class PixelPreset:
         return BASE_METHODS + tuple(ibrl_method(lam) for lam in self.lambda_sweep) + GUIDED_METHODS
 
     @property
-    def study_methods(self) -> tuple:
-        """The sigma_IL sweep's methods (``run_method`` runs them; ``igrl reproduce`` does not)."""
+    def sigma_methods(self) -> tuple:
+        """The sigma_IL sweep's methods, ``ibrl_sigma<s>``."""
         return tuple(sigma_method(s) for s in self.sigma_sweep)
+
+    @property
+    def study_methods(self) -> tuple:
+        """What ``run_method`` runs besides the comparison (``igrl reproduce`` does not): the sweep and ``extra_methods``."""
+        return self.sigma_methods + tuple(self.extra_methods)
 
 
 def ibrl_method(bonus_lambda: float) -> str:
