@@ -101,9 +101,9 @@ def _auc(curve: list) -> float:
 
 def rows(dirs: list, methods: list, preset_name: str, seeds: int) -> str:
     """Markdown rows of ``methods`` from the tasks saved in ``dirs``: route completion (mean and 95 % t-interval
-    clipped to [0, 1]), success, stayed on road, env steps to route completion 0.5 and 0.9 (median over seeds, a
-    seed that never got there counted as later than the budget: "> budget" when the median is censored), area
-    under the learning curve, expert labels."""
+    clipped to [0, 1]), success, stayed on road, env steps to route completion 0.5 and 0.9 (expert labels for
+    DAgger and BC; median over seeds, a seed that never got there counted as later than the budget: "> budget"
+    when the median is censored), area under the RL learning curve, expert labels."""
     from igrl_edu.experiments.stats import median_with_censored, rate_ci
 
     lines = ["| method | seeds | expert labels | route completion | success | stayed on road | env steps to 0.5 | "
@@ -124,18 +124,19 @@ def rows(dirs: list, methods: list, preset_name: str, seeds: int) -> str:
             m, lo, hi = rate_ci(np.array([r[key] for r in rs], dtype=float))
             return f"{m:.2f} [{lo:.2f}, {hi:.2f}]"
 
-        budget = max(p["env_steps"] for r in rs for p in r["curve"])
+        rl = all(r["curve"][0]["env_steps"] == 0 and r["env_steps"] > 0 and "round" not in r["curve"][0] for r in rs)
+        key = "env_steps" if rl else "expert_labels"  # DAgger and BC: along expert labels
+        budget = max(p[key] for r in rs for p in r["curve"])
 
         def steps(th):
-            if budget == 0:
-                return "–"
-            per = [_first(r["curve"], th) for r in rs]
+            per = [_first(r["curve"], th, key) for r in rs]
             med = median_with_censored(per)
             hit = sum(v is not None for v in per)
-            return (f"{med:,.0f}" if med is not None else f"> {budget:,}") + f" ({hit}/{len(rs)})"
+            unit = "" if rl else " labels"
+            return (f"{med:,.0f}{unit}" if med is not None else f"> {budget:,}{unit}") + f" ({hit}/{len(rs)})"
 
         auc = [_auc(r["curve"]) for r in rs]
-        auc_cell = "–" if budget == 0 else format_ci(*map(float, mean_ci(np.array(auc))), 2)
+        auc_cell = format_ci(*map(float, mean_ci(np.array(auc))), 2) if rl else "–"
         lines.append(f"| {method} | {len(rs)} | {np.mean([r['expert_labels'] for r in rs]):,.0f} | "
                      f"{rate('route_completion')} | {rate('success_rate')} | {rate('on_road_rate')} | {steps(0.5)} | "
                      f"{steps(0.9)} | {auc_cell} |")
