@@ -112,7 +112,8 @@ class PixelPreset:
     calibration: DemoSpec = DemoSpec(3, (3, 6, 9))  # held-out clean expert episodes from spawn points the
     # clone never saw: ibrl_calibrated's rule measures the clone's residual on them (their labels are counted)
     dagger_beta_decay: float = 0.5  # p of dagger_geometric's beta_i = p^i (Ross et al.'s second schedule)
-    sigma_sweep: tuple = (0.05, 0.1, 0.2, 0.4)  # sigma_IL of IBRL's sweep (``sigma_methods``: not the comparison)
+    sigma_sweep: tuple = (0.05, 0.1, 0.15, 0.2, 0.4)  # sigma_IL of IBRL's sweep (``sigma_methods``: not the
+    # comparison); 0.15 was added after the first seeds showed the change between 0.1 and 0.2
     extra_methods: tuple = EXTRA_METHODS  # methods run_method runs outside the comparison: Kickstarting's guided
     # PPO (the quick comparison's CPU budget of 10 seeds did not cover it)
     # -- evaluation
