@@ -60,18 +60,24 @@ def sweep_table(out: str, preset_name: str, seeds: int, calibrated: str = None) 
 
     preset = EXPERIMENTS["pixels"].PRESETS[preset_name]
     store = ResultStore(out)
-    lines = ["| sigma_IL (every component) | seeds | route completion | success | on the road | final sigma_theta |",
-             "|---|---|---|---|---|---|"]
+    from igrl_edu.experiments.stats import rate_ci
+
+    def rate(rs, key):
+        m, lo, hi = rate_ci(np.array([r[key] for r in rs], dtype=float))
+        return f"{m:.2f} [{lo:.2f}, {hi:.2f}]"
+
+    def bonus(rs):
+        return f"{np.mean([r['train_bonus_per_step'][0] for r in rs]):.3g}"
+
+    lines = ["| sigma_IL (every component) | seeds | route completion | success | stayed on road | "
+             "eq. (6) bonus per step, first epoch | final sigma_theta |", "|---|---|---|---|---|---|---|"]
     for s in preset.sigma_sweep:
         rs = [store.load(driver.Task("pixels", sigma_method(s), k, preset_name)) for k in range(seeds)]
         rs = [r for r in rs if r is not None]
         if not rs:
-            lines.append(f"| {s:g} | 0 | not run | | | |")
+            lines.append(f"| {s:g} | 0 | not run | | | | |")
             continue
-        cells = []
-        for key in ("route_completion", "success_rate", "on_road_rate"):
-            m, h = mean_ci(np.array([r[key] for r in rs], dtype=float))
-            cells.append(format_ci(float(m), float(h), 2))
+        cells = [rate(rs, key) for key in ("route_completion", "success_rate", "on_road_rate")] + [bonus(rs)]
         std = np.mean([r["policy_std"] for r in rs], axis=0)
         lines.append(f"| {s:g} | {len(rs)} | " + " | ".join(cells) + f" | {', '.join(f'{v:.2f}' for v in std)} |")
     if calibrated:
@@ -80,10 +86,11 @@ def sweep_table(out: str, preset_name: str, seeds: int, calibrated: str = None) 
         rs = [r for r in rs if r is not None]
         if rs:
             sig = np.array([r["sigma_il"] for r in rs])
-            m, h = mean_ci(np.array([r["route_completion"] for r in rs], dtype=float))
-            lines.append(f"| the rule: {', '.join(f'{v:.3f}' for v in sig.mean(0))} (steer, brake, throttle; "
-                         f"mean of {len(rs)} seeds, range {sig.min():.3f}-{sig.max():.3f}) | {len(rs)} | "
-                         f"{format_ci(float(m), float(h), 2)} | | | |")
+            std = np.mean([r["policy_std"] for r in rs], axis=0)
+            cells = [rate(rs, key) for key in ("route_completion", "success_rate", "on_road_rate")] + [bonus(rs)]
+            lines.append(f"| the rule (ibrl_calibrated): {', '.join(f'{v:.3f}' for v in sig.mean(0))} (steer, brake, "
+                         f"throttle; mean of {len(rs)} seeds) | {len(rs)} | " + " | ".join(cells)
+                         + f" | {', '.join(f'{v:.2f}' for v in std)} |")
     return "\n".join(lines)
 
 
