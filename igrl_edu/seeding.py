@@ -26,7 +26,8 @@ stream                    what it draws
 ``"expert_noise"``        the expert's own randomness (Fake CARLA's Gaussian expert samples)
 ``"execution_noise"``     DART noise on the expert's executed action, and DAgger's beta coin
                           (index: the DAgger round)
-``"refits"``              the seed of DAgger's re-fit in each round (index: the round)
+``"refits"``              the seed of DAgger's re-fit in each round after the first (index: the
+                          round; round 0 is Algorithm 1 with the run's seed, pi_IL itself)
 ``"evaluation"``          the reset seed of each evaluation episode: the same for every method
                           of one seed (a paired comparison), another set for every seed
 ========================  ====================================================================

@@ -211,7 +211,10 @@ def _rounds(venv, experts, config: DAggerConfig, initial, evaluate, quiet: bool,
             if data is not None:
                 # pi_hat_{i+1} <- Algorithm 1 (eq. 1) on the aggregate D
                 result.stage = "refit"
-                fit_config = dataclasses.replace(config.imitation, seed=nested_seed(config.seed, "refits", i))
+                # round 0 is Algorithm 1 on D_0 with the run's own seed: pi_IL itself, the clone that the
+                # other methods of this seed start from; each later re-fit has a seed of its own
+                fit_seed = config.seed if i == 0 else nested_seed(config.seed, "refits", i)
+                fit_config = dataclasses.replace(config.imitation, seed=fit_seed)
                 start_from = policy if (config.warm_start and policy is not None) else None
                 fit = imitation.train(data, fit_config, policy=start_from, quiet=True)
                 if fit.interrupted:  # Ctrl-C inside the fit: keep the last finished round's policy

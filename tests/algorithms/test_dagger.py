@@ -122,6 +122,29 @@ def test_the_data_set_aggregates_every_round():
         assert torch.equal(last.obs[: len(d)], d.obs) and torch.equal(last.act[: len(d)], d.act)
 
 
+def test_round_0_is_the_clone_that_algorithm_1_gives_with_the_runs_seed():
+    # DAgger, RRI and IBRL of one seed start from the same pi_IL: round 0 is Algorithm 1 on D_0 with
+    # the run's seed, bit for bit; the later re-fits have seeds of their own
+    demos = expert_demonstrations(1, (0,), steps_per_episode=100)
+    il = imitation.ImitationConfig(epochs=2, network=mlp(16), seed=7)
+    venv = one_env_per_start([0, 6], max_steps=HORIZON)
+    seeds, rounds = [], []
+    original = imitation.train
+
+    def keep(policy):
+        rounds.append(torch.nn.utils.parameters_to_vector(policy.parameters()).detach().clone())
+        return {}
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(imitation, "train", lambda d, c, policy=None, **kw: seeds.append(c.seed) or original(d, c, policy, **kw))
+        dagger.train(venv, lane_experts(2), dagger.DAggerConfig(rounds=2, steps_per_round=80, num_envs=2, imitation=il,
+                                                                seed=7), initial=demos, quiet=True, evaluate=keep)
+    venv.close()
+    pi_il = imitation.train(demos, il, quiet=True).policy
+    assert torch.equal(rounds[0], torch.nn.utils.parameters_to_vector(pi_il.parameters()).detach())
+    assert seeds[0] == 7 and len(set(seeds)) == 3
+
+
 def test_the_beta_schedule_is_honoured():
     venv = one_env_per_start(list(STARTS), max_steps=HORIZON)
     cfg = dagger.DAggerConfig(rounds=3, steps_per_round=4 * 300, num_envs=4, beta="geometric", beta_decay=0.5,
