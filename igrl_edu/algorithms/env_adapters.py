@@ -4,8 +4,7 @@ Every trainer takes an ``EnvLike``: a registered gymnasium id (``"igrl_edu/CarWo
 ``gym.Env`` or a gymnasium ``VectorEnv``. ``make_vector_env`` turns each into a vector env with
 ``AutoresetMode.SAME_STEP`` (the one loop, ``runner.Runner``, steps those): for the car world the
 native vector env, which steps its cars together (``CarWorldVectorEnv``, the same numbers as N
-single envs), for every other id gymnasium's ``SyncVectorEnv`` in its leaner same-step form
-(``SameStepSyncVectorEnv``, the same numbers and infos). It refuses what would go wrong
+single envs), for every other id gymnasium's ``SyncVectorEnv``. It refuses what would go wrong
 later with a message that says what was expected: an unknown id, a vector env with another
 autoreset mode, an env without a time limit. ``check_box_spaces`` and ``check_policy_fits``
 check the spaces against the trainers and a given policy; ``unwrapped_envs`` gives what an
@@ -13,7 +12,6 @@ expert reads of each env.
 """
 from __future__ import annotations
 
-import copy
 import warnings
 from typing import Optional, Union
 
@@ -22,7 +20,6 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 
 from igrl_edu.envs import CAR_WORLD_ID
-from igrl_edu.envs.vector import SameStepSyncVectorEnv
 from igrl_edu.policies import GaussianPolicy
 
 EnvLike = Union[str, gym.Env, VectorEnv]
@@ -43,9 +40,8 @@ def make_vector_env(env: EnvLike, num_envs: int = 1, env_kwargs: Optional[dict] 
 
     An id of ``NATIVE_VECTOR_ENVS`` gives its native vector env (``gym.make_vec(...,
     vectorization_mode="vector_entry_point")``; the car world's, except for
-    ``render_mode="human"``, a window per car), any other id what ``gym.make_vec(...,
-    vectorization_mode="sync")`` makes of ``gym.make`` copies, with gymnasium's ``SyncVectorEnv``
-    in its leaner same-step form (``SameStepSyncVectorEnv``).
+    ``render_mode="human"``, a window per car), any other id gymnasium's ``SyncVectorEnv`` of
+    ``gym.make`` copies (``gym.make_vec(..., vectorization_mode="sync")``).
     """
     if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
         raise ValueError(f"num_envs must be an integer >= 1; got {num_envs!r}")
@@ -59,12 +55,8 @@ def make_vector_env(env: EnvLike, num_envs: int = 1, env_kwargs: Optional[dict] 
         kwargs = dict(env_kwargs or {})
         if env in NATIVE_VECTOR_ENVS and kwargs.get("render_mode") != "human":
             return gym.make_vec(env, int(num_envs), vectorization_mode="vector_entry_point", **kwargs)
-        # What gym.make_vec(env, num_envs, vectorization_mode="sync", vector_kwargs={"autoreset_mode":
-        # SAME_STEP}, **kwargs) makes, with gymnasium's SyncVectorEnv in its leaner SAME_STEP form.
-        venv = SameStepSyncVectorEnv([lambda: gym.make(env, **kwargs) for _ in range(int(num_envs))])
-        venv.spec = copy.deepcopy(gym.spec(env))
-        venv.spec.kwargs = {**venv.spec.kwargs, **kwargs, "num_envs": int(num_envs), "vectorization_mode": "sync"}
-        return venv
+        return gym.make_vec(env, int(num_envs), vectorization_mode="sync",
+                            vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kwargs)
     if isinstance(env, VectorEnv):
         mode = env.metadata.get("autoreset_mode")
         if mode != AutoresetMode.SAME_STEP:
