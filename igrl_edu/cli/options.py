@@ -12,8 +12,9 @@ from the code::
   ``ppo``, so that ``igrl train rri --epochs 5`` sets the PPO run's K as it does for ppo).
 - The type of the field says how a value is read: ``int``, ``float``, ``str``; ``bool`` as a
   pair ``--norm-adv`` / ``--no-norm-adv``; ``Optional[X]`` also takes ``none``; a sequence of
-  ints or strings takes several values (``--network.hidden 32 32``; none at all for ``()``);
-  ``Union[str, float]`` takes a number or a word.
+  ints, floats or strings takes several values (``--network.hidden 32 32``; none at all for ``()``);
+  ``Union[str, float]`` takes a number or a word; ``Union[float, Sequence[float]]`` one number
+  or one per component (``--std-floor 0.05`` or ``--std-floor 0.05 0.01 0.05``).
 - The help is the field's comment (with the comment lines that continue it), then the default
   of the config as constructed (``IBRLConfig().ppo.epochs`` is 150, not PPOConfig's 100).
 - Only the options typed reach the config: the others keep the config's own defaults, and the
@@ -158,12 +159,15 @@ def _reader(hint) -> Optional[Tuple[Optional[Callable], Optional[str], str]]:
             return _optional(inner[0]), None, f"{inner[2]}|none"
         if set(rest) <= {str, float, int} and str in rest:
             return _number_or_word, None, "NUMBER|WORD"
+        sequences = [a for a in rest if typing.get_origin(a) in (tuple, list, collections.abc.Sequence)]
+        if len(rest) == 2 and len(sequences) == 1 and typing.get_args(sequences[0])[:1] == (float,) and float in rest:
+            return _float, "+", "FLOAT"  # Union[float, Sequence[float]]: one number, or one per component
         return None
     if origin in (tuple, list, collections.abc.Sequence):
         element = args[0] if args else None
         if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
             return None  # a fixed-length tuple: not offered
-        if element in (int, str):
+        if element in (int, float, str):
             parse, metavar = _SCALARS[element]
             return parse, "*", metavar
     return None

@@ -455,17 +455,16 @@ class CarWorldVectorEnv(VectorEnv):
         frame = self._renderer.frame_at
         return {i: frame(x, y, angle) for i, (x, y, angle) in self._final_poses.items()}
 
+    def close_extras(self, **kwargs) -> None:
+        """What ``close()`` releases; afterwards reset, step and render refuse (``self.closed``)."""
+        self._reset_done = [False] * self.num_envs
+        self._renderer.close()
+
 
 def _per_car(spawn_points) -> bool:
     """Whether ``spawn_points`` holds one set of spawn indices per car (a sequence of sequences)."""
     return (isinstance(spawn_points, (list, tuple)) and len(spawn_points) > 0
             and all(isinstance(p, (list, tuple, np.ndarray)) for p in spawn_points))
-
-
-    def close_extras(self, **kwargs) -> None:
-        """What ``close()`` releases; afterwards reset, step and render refuse (``self.closed``)."""
-        self._reset_done = [False] * self.num_envs
-        self._renderer.close()
 
 
 def _rows(columns: dict, rows: np.ndarray) -> dict:
