@@ -58,8 +58,8 @@ MUTATIONS = {
     "bonus-no-entropy": Mutation("igrl_edu/algorithms/ibrl.py", "return bonus_lambda * (logp_il - logp_theta)",
                                  "return bonus_lambda * logp_il", "the bonus without -log pi_theta"),
     "expert-unclipped": Mutation("igrl_edu/envs/experts.py", "if self.clip:", "if False:", "the Gaussian expert's samples left unclipped"),
-    "std-not-fitted": Mutation("igrl_edu/algorithms/imitation.py", 'sigma = fit_std(policy, fit_obs, fit_act) if config.std == "fit"',
-                               'sigma = torch.full((policy.spec["act_dim"],), 0.5) if config.std == "fit"', "the clone's sigma not fitted"),
+    "std-not-fitted": Mutation("igrl_edu/algorithms/imitation.py", '        sigma = fit_std(policy, fit_obs, fit_act, floor=floor)\n',
+                               '        sigma = torch.full((policy.spec["act_dim"],), 0.5)\n', "the clone's sigma not fitted"),
     "rri-no-copy": Mutation("igrl_edu/algorithms/rri.py", "        copy_weights(source, policy)  # pi_theta_0 = pi_theta_IL",
                             "        pass  # pi_theta_0 random", "RRI that does not start from the clone"),
     "mse-wrong": Mutation("igrl_edu/algorithms/imitation.py", "return ((target - pred) ** 2).mean()",
@@ -157,8 +157,8 @@ MUTATIONS = {
     # lessons 07 and 08: the pieces the Fake CARLA and car-world reproductions rest on
     "ppo-std-not-trained": Mutation(
         "igrl_edu/algorithms/ppo.py",
-        "params = [p for p in list(policy.parameters()) + list(value_fn.parameters()) if p.requires_grad]",
-        "params = [p for p in list(policy.parameters()) + list(value_fn.parameters()) if p.requires_grad and p is not policy.log_std]",
+        'groups = [{"params": [p for p in m.parameters() if p.requires_grad], "name": name}',
+        'groups = [{"params": [p for p in m.parameters() if p.requires_grad and p is not policy.log_std], "name": name}',
         "PPO that never updates the policy's sigma"),
     "ibrl-lambda-ignored": Mutation(
         "igrl_edu/algorithms/ibrl.py", "bonus = ImitationBonus(il, config.bonus_lambda, bonus_fn=bonus_fn)",
@@ -180,8 +180,8 @@ MUTATIONS = {
                                         "self.body.velocity = (0.0, 0.0)",
                                         "a car snapshot that restores the pose but not the velocity"),
     "std-fit-on-training-pairs": Mutation("igrl_edu/algorithms/imitation.py",
-                                          "fit_obs, fit_act = (val_obs, val_act) if n_val else (obs, act)",
-                                          "fit_obs, fit_act = obs, act",
+                                          "held_out, (val_obs, val_act) if n_val else (obs, act))",
+                                          "held_out, (obs, act))",
                                           "the clone's sigma fitted on its training pairs, not the held-out ones"),
     "baseline-skips-present-reward": Mutation("igrl_edu/algorithms/policy_gradient.py",
                                               'return rtg - roll.val if psi == "baseline" else rtg',

@@ -15,8 +15,10 @@ spec.loader.exec_module(break_library)
 @pytest.mark.parametrize("name", sorted(break_library.MUTATIONS))
 def test_every_mutation_snippet_occurs_once(name):
     mutation = break_library.MUTATIONS[name]
-    text = open(os.path.join(ROOT, mutation.file)).read()
     olds, news = mutation.old.split("\n---\n"), mutation.new.split("\n---\n")
-    assert len(olds) == len(news)
-    for old in olds:
-        assert text.count(old) == 1, f"{name}: {mutation.file} holds {text.count(old)} copies of {old!r}"
+    files = mutation.file.split("|")  # several files: one per snippet
+    files = files * len(olds) if len(files) == 1 else files
+    assert len(olds) == len(news) == len(files)
+    for file, old in zip(files, olds):
+        text = open(os.path.join(ROOT, file)).read()
+        assert text.count(old) == 1, f"{name}: {file} holds {text.count(old)} copies of {old!r}"
