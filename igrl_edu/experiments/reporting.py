@@ -22,7 +22,9 @@ from igrl_edu.experiments.stats import censored_median, format_ci, format_rate, 
 
 
 def num(x):
-    """``x`` as a float for JSON: None where it is NaN or infinite."""
+    """``x`` as a float for JSON: None where it is NaN, infinite or already None (a NaN read back)."""
+    if x is None:
+        return None
     x = float(x)
     return x if np.isfinite(x) else None
 
