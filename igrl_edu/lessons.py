@@ -22,8 +22,6 @@ import os
 from pathlib import Path
 from typing import List, Optional, Tuple, Union
 
-from igrl_edu.runs.files import atomic
-
 # Which notebooks a student gets, relative to ``notebooks/``.
 LESSON_PATTERNS = ("0*.ipynb", "homework/*.ipynb")
 # The pages beside the notebooks that they link to, relative to ``notebooks/``: copied with them.
@@ -107,6 +105,8 @@ def copy_lessons(dest: Union[str, Path], overwrite: bool = False, source: Option
     missing = [name for name in LESSON_DOCUMENTS if not (source / name).is_file()]
     if missing:
         raise LessonsError(f"{source} holds the notebooks but not {', '.join(missing)}, which they link to")
+    from igrl_edu.runs.files import atomic  # here, not at the top: setup.py runs this file before igrl_edu's dependencies exist
+
     written = []
     for rel in files + [Path(name) for name in LESSON_DOCUMENTS]:
         target = dest / rel

@@ -384,3 +384,13 @@ def test_site_check_finds_broken_internal_links(tmp_path):
     assert check_site.broken_links(tmp_path, tmp_path / "a.html") == [
         "missing.html (no such file)", "sub/b.html#nowhere (no id 'nowhere' there)", "../../etc/passwd (outside the site)"]
     assert check_site.broken_links(tmp_path, tmp_path / "sub" / "b.html") == []
+
+
+def test_setup_py_reads_the_lessons_module_without_the_package_installed():
+    """setup.py runs igrl_edu/lessons.py in a build environment that has neither igrl_edu nor its
+    dependencies: the module must run with the standard library alone (no site-packages, -S -I)."""
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "igrl_edu", "lessons.py")
+    proc = subprocess.run([sys.executable, "-S", "-I", "-c", f"import runpy; print(runpy.run_path({path!r})['PACKAGED_DIR'])"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "_lessons"
