@@ -15,17 +15,10 @@ from igrl_edu.algorithms import policy_gradient as library_pg
 from igrl_edu.envs import CAR_WORLD_ID
 from igrl_edu.exercises import ExerciseError, ReferenceUsedError
 from igrl_edu.experiments.lane_task import lane_env_kwargs
+from tests.exercises.answers import reward_to_go
 
 #: A budget of 80 car-steps (10 steps of 8 cars), for the tests that stop or refuse a run.
 TINY = dataclasses.replace(exercises.LANE_PG, epochs=1, steps_per_epoch=80)
-
-
-def reward_to_go(rew, gamma, done):
-    ret, running = torch.zeros_like(rew), torch.zeros_like(rew[0])
-    for t in reversed(range(rew.shape[0])):
-        running = rew[t] + gamma * (~done[t]).float() * running
-        ret[t] = running
-    return ret
 
 
 def algorithm_2(env, policy, value_fn, config, ascend=True):

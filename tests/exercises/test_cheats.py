@@ -18,6 +18,7 @@ from igrl_edu import exercises
 from igrl_edu.algorithms import core, dagger, ibrl
 from igrl_edu.exercises import ExerciseError, LibraryChangedError, ReferenceUsedError, advantages, reference, returns
 from igrl_edu.experiments import lane_comparison
+from tests.exercises.answers import reward_to_go as rtg
 
 
 def flat(err) -> str:
@@ -155,14 +156,6 @@ def test_a_wrong_answer_of_the_checker_with_its_switch_turned_back_is_refused():
 
     with pytest.raises(ReferenceUsedError):
         exercises.check_discounted_returns(student)
-
-
-def rtg(rew, gamma, done):
-    ret, running = torch.zeros_like(rew), torch.zeros_like(rew[0])
-    for t in reversed(range(rew.shape[0])):
-        running = rew[t] + gamma * (~done[t]).float() * running
-        ret[t] = running
-    return ret
 
 
 # --------------------------------------------------------------------------------------------

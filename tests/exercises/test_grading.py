@@ -3,15 +3,9 @@ import nbformat
 import pytest
 
 from igrl_edu.exercises import grading
+from tests.exercises.answers import REWARD_TO_GO_SOURCE
 
-RIGHT_RETURNS = '''
-def reward_to_go(rew, gamma, done):
-    ret, running = torch.zeros_like(rew), torch.zeros_like(rew[0])
-    for t in reversed(range(rew.shape[0])):
-        running = rew[t] + gamma * (~done[t]).float() * running
-        ret[t] = running
-    return ret
-'''
+RIGHT_RETURNS = REWARD_TO_GO_SOURCE
 WRONG_GAE = "def gae(rew, val, next_val, terminated, truncated, gamma, lam):\n    return rew.clone()\n"
 
 

@@ -17,6 +17,7 @@ from igrl_edu.algorithms import core, ibrl, policy_gradient, ppo
 from igrl_edu.algorithms.core import clipped_surrogate as imported_surrogate
 from igrl_edu.exercises import ExerciseError, ReferenceUsedError, reference
 from igrl_edu.exercises.engine import guard_for, refuse_reference
+from tests.exercises.answers import reward_to_go as rtg_right
 
 CHECKERS = [
     (exercises.check_discounted_returns, core.discounted_returns, "core.discounted_returns"),
@@ -41,14 +42,6 @@ def unchanged(before: dict) -> bool:
 
 def one_line(err) -> str:
     return str(err).splitlines()[0]
-
-
-def rtg_right(rew, gamma, done):
-    ret, running = torch.zeros_like(rew), torch.zeros_like(rew[0])
-    for t in reversed(range(rew.shape[0])):
-        running = rew[t] + gamma * (~done[t]).float() * running
-        ret[t] = running
-    return ret
 
 
 @pytest.mark.parametrize("checker, ref, name", CHECKERS, ids=IDS)
