@@ -16,8 +16,9 @@ _notebooks = [f"notebooks/{rel.with_suffix('').as_posix()}" for rel in _LESSONS[
 TOC = [
     ("Lessons", [doc for doc in _notebooks if "/homework/" not in doc]),
     ("Homework", [doc for doc in _notebooks if "/homework/" in doc]),
-    # The errata sit beside the lessons, which link to them; the report is the committed from-pixels run.
-    ("Reference", ["notebooks/errata", "docs/pixels/report"]),
+    # The errata sit beside the lessons, which link to them; the report is the committed from-pixels run,
+    # the notes beside it the studies the README links to (guided methods, DAgger's labels).
+    ("Reference", ["notebooks/errata", "docs/pixels/report", "docs/guided_notes", "docs/dagger_notes"]),
 ]
 
 
