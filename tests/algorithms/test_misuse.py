@@ -1,4 +1,4 @@
-"""Mistakes a student makes with the library, and the message each one gets (issue 9, the API part).
+"""Mistakes a student makes with the library, and the message each one gets.
 
 Each mistake is refused before any training (or warned about), with a message that names what was
 expected; none of them ends in a torch or gymnasium traceback.
